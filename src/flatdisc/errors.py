@@ -81,6 +81,13 @@ class ChartError(RefusalError):
         return type(self)(self.reason, step=step, time=time, state=self.state)
 
 
+class InverseError(ChartError):
+    """Φ⁻¹ failed at a point inside the chart (Newton's method did not converge, or the
+    round trip Φ⁻¹(Φ(ξ)) = ξ fails) although no chart boundary factor vanishes there."""
+
+    prefix = "Φ⁻¹ failed inside the chart"
+
+
 class PlantError(ChartError):
     """The continuous plant integration failed or blew up during a closed-loop run."""
 
@@ -89,6 +96,10 @@ class PlantError(ChartError):
 
 class UnstableGainError(RefusalError):
     """A tracking gain K for which A_h + B_h K is not Schur stable."""
+
+
+class TrackingError(RefusalError):
+    """A complete closed-loop run whose tracking did not converge (``flatdisc run --strict``)."""
 
 
 class MapError(InputError):
