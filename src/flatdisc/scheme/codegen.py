@@ -3,10 +3,15 @@
 Expressions are compiled once, with common-subexpression elimination, into Python source
 that is executed twice: with NumPy (arrays of any batch shape; no Python loop over the
 batch) and with the ``math`` module (one point, plain floats: a few microseconds per call
-instead of the dozens a NumPy call on tiny arrays costs). Integer powers are written as
-products and square roots as ``sqrt``, so both backends perform the same IEEE operations;
-transcendental functions (sin, exp, …) may differ between NumPy and libm in the last
-unit of precision.
+instead of the dozens a NumPy call on tiny arrays costs). The source is written by SymPy's
+own printers (``NumPyPrinter``, ``PythonCodePrinter``) after SymPy's codegen rewrite
+``create_expand_pow_optimization`` (integer powers as products, parenthesized by the
+printers), so every generated function evaluates what SymPy evaluates for the same
+expression, up to rounding; floats are printed with full precision. Transcendental
+functions (sin, exp, …) may differ between NumPy and libm in the last unit of precision.
+Where the ``math`` code meets a domain error (log or sqrt of a negative number, a division
+by zero, an overflow, a complex power) the scalar path returns None and the caller uses
+the NumPy one, which yields NaN/inf.
 
 A compiled :class:`VectorFunction` takes arrays whose last axis holds the components of
 each argument vector and any leading axes as a batch, and returns (…, k).
@@ -15,48 +20,70 @@ each argument vector and any leading axes as a batch, and returns (…, k).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import sympy as sp
+from sympy.codegen.rewriting import create_expand_pow_optimization
 from sympy.printing.numpy import NumPyPrinter
-from sympy.printing.precedence import PRECEDENCE
 from sympy.printing.pycode import PythonCodePrinter
 
-MAX_PRODUCT_POWER = 16  # x**k for integer |k| ≤ this is written as a product
+MAX_PRODUCT_POWER = 16  # x**k for integer 2 ≤ |k| ≤ this is written as a product
 SCALAR_ERRORS = (ValueError, ZeroDivisionError, OverflowError, TypeError)
 
+_EXPAND_POW = create_expand_pow_optimization(MAX_PRODUCT_POWER)
 
-class PowMixin:
-    """Integer powers as products, x**(±1/2) as sqrt, floats with full precision; shared
-    by the NumPy, math and C printers (``_sqrt`` names the square root, ``_one`` the 1 of
-    a reciprocal)."""
 
-    _sqrt: str
-    _one = "1"
+def _is_compound_power(e: sp.Basic) -> bool:
+    return bool(e.is_Pow and e.exp.is_Integer and 2 <= abs(int(e.exp)) <= MAX_PRODUCT_POWER and not e.base.is_Symbol)
 
-    def _print_Float(self, expr):
+
+def straight_line(
+    exprs: Sequence[sp.Expr], symbols: Iterator[sp.Symbol]
+) -> tuple[list[tuple[sp.Symbol, sp.Expr]], list[sp.Expr]]:
+    """Straight-line form of ``exprs``: (assignments, outputs) with every value equal to
+    SymPy's.
+
+    Common subexpressions are eliminated (``sympy.cse``); the base of an integer power
+    xᵏ, 2 ≤ |k| ≤ MAX_PRODUCT_POWER, gets a name of its own when it is not a symbol; then
+    SymPy's ``create_expand_pow_optimization`` writes xᵏ as x·x·…·x (a reciprocal for
+    k < 0) inside an ``UnevaluatedExpr``, which SymPy's printers parenthesize by its
+    precedence. Later assignments use only earlier names and the inputs.
+    """
+    repl, reduced = sp.cse(list(exprs), symbols=symbols, optimizations=None)
+    names: dict[sp.Expr, sp.Symbol] = {}
+    out: list[tuple[sp.Symbol, sp.Expr]] = []
+
+    def name_base(p: sp.Pow) -> sp.Expr:
+        # ``replace`` works bottom-up: p.base already has its own powers named
+        if p.base not in names:
+            names[p.base] = next(symbols)
+            out.append((names[p.base], _EXPAND_POW(p.base)))
+        return sp.Pow(names[p.base], p.exp)
+
+    def lower(e: sp.Expr) -> sp.Expr:
+        return _EXPAND_POW(e.replace(_is_compound_power, name_base))
+
+    for sym, e in repl:
+        e = lower(e)  # may first append named bases
+        out.append((sym, e))
+    return out, [lower(e) for e in reduced]
+
+
+class FloatRepr:
+    """Floats printed with full precision (``repr``: the shortest text that reads back
+    as the same double); shared by the NumPy, math and C printers."""
+
+    def _print_Float(self, expr: sp.Float) -> str:
         return repr(float(expr))
 
-    def _print_Pow(self, expr, **kwargs):
-        base, exp = expr.as_base_exp()
-        if exp.is_Integer and 1 <= abs(int(exp)) <= MAX_PRODUCT_POWER:
-            b = self.parenthesize(base, PRECEDENCE["Atom"] - 1)
-            prod = "*".join([b] * abs(int(exp)))
-            return prod if exp > 0 else f"{self._one}/({prod})"
-        if exp == sp.Rational(1, 2):
-            return f"{self._sqrt}({self._print(base)})"
-        if exp == -sp.Rational(1, 2):
-            return f"{self._one}/{self._sqrt}({self._print(base)})"
-        return super()._print_Pow(expr, **kwargs)
+
+class _NumPy(FloatRepr, NumPyPrinter):
+    pass
 
 
-class _NumPy(PowMixin, NumPyPrinter):
-    _sqrt = "numpy.sqrt"
-
-
-class _Math(PowMixin, PythonCodePrinter):
-    _sqrt = "math.sqrt"
+class _Math(FloatRepr, PythonCodePrinter):
+    pass
 
 
 PRINTERS = {"numpy": _NumPy, "math": _Math}
@@ -92,8 +119,7 @@ class Program:
         exprs = [(e if isinstance(e, sp.Basic) else sp.Number(e)).xreplace(self._rename) for e in exprs]
         names = [self.local(t) for t in targets]
         self._count += 1
-        gen = sp.numbered_symbols(f"_c{self._count}_")
-        repl, reduced = sp.cse(exprs, symbols=gen, optimizations=None)
+        repl, reduced = straight_line(exprs, sp.numbered_symbols(f"_c{self._count}_"))
         self._blocks.append((repl, list(zip(names, reduced, strict=True))))
 
     def text(self, numpy_lines: Sequence[str], math_lines: Sequence[str]) -> None:
