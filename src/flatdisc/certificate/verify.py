@@ -6,7 +6,9 @@ Given x' = f(x, u) and a certificate (y' = g, u = ψ, z = Φ), form the extended
     DΦ(ξ) · F(ξ, v) − (A Φ(ξ) + B v) ≡ 0
 
 with A, B constant: B = ∂(DΦ·F)/∂v must not depend on (ξ, v), and each row of
-DΦ·F − Bv must be a constant combination of the coordinates Φ. Then (A, B) must be
+DΦ·F − Bv must be a constant combination of the coordinates Φ (constants recovered
+exactly, parameters kept as symbols), and each component of the identity must vanish
+as decided by :func:`flatdisc.certificate.zero_test.test_zero`. Then (A, B) must be
 controllable; its controllability indices are the Brunovsky chain lengths and L·Φ the
 flat outputs (L from :mod:`flatdisc.certificate.linear`). The chart boundary is the set of
 factors of det DΦ and of the denominators of ψ, g and F.
@@ -15,23 +17,28 @@ factors of det DΦ and of the denominators of ψ, g and F.
 from __future__ import annotations
 
 import random
+from collections.abc import Callable
 from dataclasses import dataclass
 
+import mpmath
 import numpy as np
 import sympy as sp
 
 from ..errors import ConfigError, FlatnessError
 from ..model.system import Certificate, ContinuousSystem
 from .linear import FlatStructure, flat_structure
-from .zero_test import random_point, reduce, test_zero
+from .zero_test import Algebraizer, ZeroTest, random_point, reduce, test_zero, variety_point
 
 
 @dataclass(frozen=True)
 class VerifiedCertificate:
     """A certificate whose identity DΦ·F = AΦ + Bv has been checked.
 
-    ``method`` is ``"symbolic"`` when every component simplified to zero, ``"numeric"``
-    when some component only vanished to 30 digits at random points.
+    ``method`` is ``"symbolic"`` when every component was proved zero symbolically
+    (modulo sin² + cos² = 1), else the numeric decisions used: ``"numeric at N points,
+    exact rational arithmetic (Schwartz–Zippel: P(error) < …)"`` for rational residuals
+    too large to normalize, ``"numeric at N points, D digits"`` for residuals with other
+    transcendental functions (see :mod:`flatdisc.certificate.zero_test`).
     """
 
     system: ContinuousSystem
@@ -109,40 +116,182 @@ def extended_vector_field(system: ContinuousSystem, cert: Certificate) -> tuple[
     return tuple(f.subs(subs, simultaneous=True) for f in system.dynamics) + tuple(cert.compensator_dynamics)
 
 
-def _fit_row(row: sp.Expr, phi: tuple[sp.Expr, ...], xi: tuple[sp.Symbol, ...], free_params, seed: int):
-    """A constant row a with row ≡ a·Φ, or None. Tries structure first, then a fit at
-    random points (A = J_row · DΦ⁻¹) that the exact residual check then confirms."""
-    if test_zero(row, seed=seed).zero:
-        return [sp.Integer(0)] * len(phi)
-    for j, p in enumerate(phi):
-        for sign in (1, -1):
-            if sp.cancel(sp.together(row - sign * p)) == 0:
-                a = [sp.Integer(0)] * len(phi)
-                a[j] = sp.Integer(sign)
-                return a
-    rng = random.Random(seed)
-    J = sp.Matrix([row]).jacobian(xi)
-    D = sp.Matrix(phi).jacobian(xi)
-    fits = []
-    for _ in range(2):
-        pt = random_point((*xi, *free_params), rng)
-        try:
-            Dn = np.array(D.subs(pt).evalf(), dtype=float)
-            Jn = np.array(J.subs(pt).evalf(), dtype=float)
-            fits.append(np.linalg.solve(Dn.T, Jn.ravel()))
-        except (TypeError, np.linalg.LinAlgError):
-            return None
-    if not np.allclose(fits[0], fits[1], rtol=1e-9, atol=1e-9):
-        return None
-    return [sp.nsimplify(float(c), rational=True, tolerance=1e-10) for c in fits[0]]
+def _method(methods: list[str]) -> str:
+    """One label for the whole identity: "symbolic" when every component was proved
+    symbolically, else the numeric methods used (each named once)."""
+    numeric = list(dict.fromkeys(m for m in methods if m != "symbolic"))
+    return "; ".join(numeric) if numeric else "symbolic"
+
+
+def _subs_point(exprs, point: dict) -> list[sp.Expr]:
+    return [e.xreplace(point) for e in exprs]
+
+
+class _Fitter:
+    """Exact constants from the algebraized expressions (:mod:`.zero_test`).
+
+    A row r(ξ, v) of DΦ·F − Bv equals a·Φ with constant a exactly when ∇_ξ r = a·DΦ, so
+    a = ∇_ξ r · DΦ⁻¹ at any point where DΦ is invertible. Evaluated at exact rational points
+    of the variety (sin θ, cos θ on the unit circle), with the parameters first at random
+    values and, if the result depends on them, as symbols, a is exact: rational, or with
+    the constants of the expressions (√2, π, …) as they are, or a rational function of
+    the parameters. Expressions with other non-rational atoms are fitted in mpmath at
+    60 digits and the constants recovered as rationals (then checked exactly like all).
+    """
+
+    def __init__(self, D: sp.Matrix, xi, v, params, seed: int) -> None:
+        self.alg = Algebraizer(keep_constants=True)
+        self.D = D
+        self.D_alg = D.applyfunc(self.alg)
+        self.xi, self.v, self.params = tuple(xi), tuple(v), tuple(params)
+        self.rng = random.Random(seed)
+
+    def _point(self, exprs, *, with_params: bool = True) -> dict:
+        free = set().union(*(e.free_symbols for e in exprs)) | set(self.xi) | set(self.v)
+        if not with_params:
+            free -= set(self.params)
+        pt = variety_point(sorted(free, key=str), self.alg, self.rng)
+        return {k: sp.Rational(val.numerator, val.denominator) for k, val in pt.items()}
+
+    def constant(self, expr: sp.Expr) -> sp.Expr:
+        """A candidate for the constant value of ``expr`` (to be checked exactly)."""
+        e = self.alg(expr)
+        if not self.alg.exact:
+            rng = random.Random(self.rng.random())
+            pt = random_point(sorted(expr.free_symbols - set(self.params), key=str), rng)
+            return sp.cancel(sp.together(expr.xreplace(pt)))
+        pt = self._point([e], with_params=False)
+        return sp.cancel(sp.together(e.xreplace(pt)))
+
+    def rows(self, rests: list[sp.Expr]) -> list[list[sp.Expr] | None]:
+        """Constant rows a_i with rest_i ≡ a_i·Φ (None where ∇r·DΦ⁻¹ is not constant)."""
+        J = sp.Matrix([[sp.diff(r, x) for x in self.xi] for r in rests])
+        J_alg = J.applyfunc(self.alg)
+        if not self.alg.exact:
+            return self._rows_numeric(J)
+        exprs = [*self.D_alg, *J_alg]
+        p1 = self._solve_at(J_alg, self._point(exprs))
+        base = {k: val for k, val in p1[0].items() if k in set(self.params)}
+        p2 = self._solve_at(J_alg, {**self._point(exprs), **base})
+        fresh = {k: val for k, val in self._point(exprs).items() if k in set(self.params)}
+        p3 = self._solve_at(J_alg, {**p1[0], **fresh})
+        out: list[list[sp.Expr] | None] = []
+        symbolic: sp.Matrix | None = None
+        for i in range(len(rests)):
+            a1, a2, a3 = p1[1][i, :], p2[1][i, :], p3[1][i, :]
+            if any(not _same(x, y) for x, y in zip(a1, a2, strict=True)):
+                out.append(None)
+                continue
+            if all(_same(x, y) for x, y in zip(a1, a3, strict=True)):
+                out.append([_tidy(c) for c in a1])
+                continue
+            if symbolic is None:  # A depends on the parameters: solve with them as symbols
+                pt = {k: val for k, val in p1[0].items() if k not in set(self.params)}
+                symbolic = self._solve_at(J_alg, pt)[1]
+            out.append([_tidy(c) for c in symbolic[i, :]])
+        return out
+
+    def _solve_at(self, J_alg: sp.Matrix, point: dict, tries: int = 8) -> tuple[dict, sp.Matrix]:
+        """(point, J·DΦ⁻¹ at the point), redrawing the point where DΦ is singular."""
+        exprs = [*self.D_alg, *J_alg]
+        for _ in range(tries):
+            try:
+                D0 = self.D_alg.xreplace(point)
+                J0 = J_alg.xreplace(point)
+                if D0.has(sp.zoo, sp.nan) or J0.has(sp.zoo, sp.nan):
+                    raise ZeroDivisionError
+                sol = D0.T.LUsolve(J0.T).T
+                return point, sol.applyfunc(lambda c: sp.cancel(sp.together(c)))
+            except (ValueError, ZeroDivisionError, sp.matrices.common.NonInvertibleMatrixError):
+                keep = {k: val for k, val in point.items() if k in set(self.params)}
+                point = {**self._point(exprs), **keep}
+        raise FlatnessError("DΦ is singular at every random point tried: Φ is not a chart")
+
+    def _sign(self, s: sp.Symbol) -> int:
+        return 1 if s.is_positive else self.rng.choice((1, -1))
+
+    def _rows_numeric(self, J: sp.Matrix) -> list[list[sp.Expr] | None]:
+        syms = sorted(set(self.xi) | set(self.params), key=str)
+        fD = sp.lambdify(syms, self.D, "mpmath")
+        fJ = sp.lambdify(syms, J, "mpmath")
+        fits = []
+        with mpmath.workdps(60):
+            for k in range(3):
+                for _ in range(8):
+                    pt = {s: mpmath.mpf(self.rng.uniform(0.5, 2.0)) * self._sign(s) for s in syms}
+                    if k == 1:
+                        pt.update({p: fits[0][0][p] for p in self.params})
+                    try:
+                        D0 = mpmath.matrix(fD(*pt.values()))
+                        J0 = mpmath.matrix(fJ(*pt.values()))
+                        fits.append((pt, mpmath.lu_solve(D0.T, J0.T).T))
+                        break
+                    except (ZeroDivisionError, ValueError, TypeError):
+                        continue
+                else:
+                    return [None] * J.rows
+            out: list[list[sp.Expr] | None] = []
+            for i in range(J.rows):
+                a = [fits[k][1][i, j] for k in range(3) for j in range(J.cols)]
+                a1, a2, a3 = (a[k * J.cols : (k + 1) * J.cols] for k in range(3))
+                if not all(_close(x, y) for x, y in (*zip(a1, a2, strict=True), *zip(a1, a3, strict=True))):
+                    out.append(None)
+                    continue
+                out.append([_recover(x) for x in a1])
+        return out
+
+
+def _close(x, y) -> bool:
+    return abs(x - y) <= mpmath.mpf(10) ** -40 * (1 + abs(x))
+
+
+def _recover(x) -> sp.Expr:
+    """An exact constant for a 60-digit value: a rational within 1e-40 (for a decimal
+    coefficient with up to ~19 digits this is the coefficient itself)."""
+    f = sp.Float(mpmath.nstr(x, 60, strip_zeros=False), 60)
+    return sp.nsimplify(f, rational=True, tolerance=sp.Float(10) ** -40)
+
+
+def _same(x: sp.Expr, y: sp.Expr) -> bool:
+    d = sp.cancel(sp.together(x - y))
+    if d == 0:
+        return True
+    if d.is_number:
+        return abs(sp.N(d, 50)) < sp.Float(10) ** -40
+    return False
+
+
+def _tidy(c: sp.Expr) -> sp.Expr:
+    c = sp.cancel(sp.together(c))
+    if c.is_number and not c.is_Rational and sp.count_ops(c) < 200:
+        c = sp.simplify(sp.radsimp(c))
+    return c
+
+
+def _factors(src: sp.Expr) -> list[sp.Expr]:
+    """Irreducible factors of ``src``, or ``src`` itself where SymPy cannot factor it
+    (e.g. powers with rational exponents of non-polynomial bases)."""
+    try:
+        _, factors = sp.factor_list(src)
+        return [fac for fac, _mult in factors]
+    except (sp.PolynomialError, sp.GeneratorsNeeded, TypeError, ValueError, NotImplementedError):
+        return [src]
+
+
+def _simplified(e: sp.Expr) -> sp.Expr:
+    try:
+        return reduce(e)
+    except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
+        return e
 
 
 def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr, ...]) -> tuple[sp.Expr, ...]:
     """Factors of det DΦ (numerator and denominator) and of the denominators of ψ, g, F,
-    each up to sign, without duplicates."""
+    each up to sign, without duplicates; a source that cannot be factored is reported
+    unfactored."""
     xi = (*system.states, *cert.compensator_states)
     D = sp.Matrix(cert.coordinates).jacobian(xi)
-    det = reduce(D.det(method="berkowitz"))
+    det = _simplified(D.det(method="berkowitz"))
     sources = [sp.numer(det), sp.denom(det)]
     for e in (*cert.feedback, *cert.compensator_dynamics, *F):
         sources.append(sp.denom(sp.together(e)))
@@ -150,9 +299,8 @@ def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr
     for src in sources:
         if src.is_number:
             continue
-        _, factors = sp.factor_list(src)
-        for fac, _mult in factors:
-            if reduce(fac).is_number:
+        for fac in _factors(src):
+            if _simplified(fac).is_number:
                 continue
             if fac.could_extract_minus_sign():
                 fac = -fac
@@ -161,28 +309,52 @@ def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr
     return tuple(found)
 
 
-def verify(system: ContinuousSystem, cert: Certificate, *, seed: int = 0) -> VerifiedCertificate:
+Progress = Callable[[str], None]
+
+
+def verify(
+    system: ContinuousSystem, cert: Certificate, *, seed: int = 0, progress: Progress | None = None
+) -> VerifiedCertificate:
     """Check the certificate; raise :class:`FlatnessError` naming the failing components.
+
+    B = ∂(DΦ·F)/∂v must be constant and each row of DΦ·F − Bv a constant combination a·Φ;
+    the constants are recovered exactly (:class:`_Fitter`) and the identity
+    DΦ·F − (AΦ + Bv) ≡ 0 is decided by :func:`.zero_test.test_zero` (symbolically, by exact
+    evaluation at random rational points, or by high-precision evaluation; the
+    ``method`` of the result says which). Parameters are symbols throughout, so A may
+    depend on them. ``progress`` receives one line per verified component.
 
     Returns a :class:`VerifiedCertificate` with A, B, the chain lengths, the flat outputs
     and the chart boundary.
     """
+    say = progress or (lambda _line: None)
     _check_shapes(system, cert)
     xi = (*system.states, *cert.compensator_states)
     v = cert.new_inputs
     phi = cert.coordinates
     F = extended_vector_field(system, cert)
     D = sp.Matrix(phi).jacobian(xi)
-    L = [sp.cancel(sp.together(e)) for e in D * sp.Matrix(F)]
+    L = [sp.Add(*(D[i, j] * F[j] for j in range(len(xi)))) for i in range(len(phi))]
     state_like = set(xi) | set(v)
-    free_params = tuple(p for p in system.parameters)
+    fitter = _Fitter(D, xi, v, system.parameters, seed)
+    methods: list[str] = []
 
     B_rows, bad_B = [], []
     for i, Li in enumerate(L):
-        row = [reduce(sp.diff(Li, vj)) for vj in v]
+        row = []
+        for vj in v:
+            b = sp.diff(Li, vj)
+            c = sp.cancel(sp.together(b)) if not (b.free_symbols & state_like) else fitter.constant(b)
+            if c.free_symbols & state_like:
+                ok = ZeroTest(False, "symbolic", b)
+            else:
+                ok = test_zero(b - c, seed=seed + i) if c is not b else ZeroTest(True, "symbolic", c)
+            if not ok.zero:
+                bad_B.append(f"{_component(i, phi[i])}: ∂(dz{i + 1}/dt)/∂{vj} = {_show(b)} is not constant")
+            else:
+                methods.append(ok.method)
+            row.append(c)
         B_rows.append(row)
-        if any(e.free_symbols & state_like for e in row):
-            bad_B.append(f"{_component(i, phi[i])}: ∂(dz{i + 1}/dt)/∂v = {[sp.factor(e) for e in row]}")
     if bad_B:
         raise FlatnessError(
             "certificate fails: B is not constant (the new input does not enter linearly with "
@@ -190,25 +362,31 @@ def verify(system: ContinuousSystem, cert: Certificate, *, seed: int = 0) -> Ver
         )
     B = sp.Matrix(B_rows)
     Bv = B * sp.Matrix(v)
+    say(f"B constant ({len(phi)} components)")
 
+    rests = [Li - Bv[i] for i, Li in enumerate(L)]
+    fits = fitter.rows(rests)
     A_rows, failures = [], []
-    method = "symbolic"
-    for i, Li in enumerate(L):
-        rest = sp.cancel(sp.together(Li - Bv[i]))
-        a = _fit_row(rest, phi, xi, free_params, seed + i)
+    for i, (rest, a) in enumerate(zip(rests, fits, strict=True)):
         if a is None:
             failures.append(
-                f"{_component(i, phi[i])}: dz{i + 1}/dt − (Bv){i + 1} = {sp.factor(rest)} "
+                f"{_component(i, phi[i])}: dz{i + 1}/dt − (Bv){i + 1} = {_show(rest)} "
                 "is not a constant linear combination of the coordinates"
             )
             A_rows.append([sp.Integer(0)] * len(phi))
             continue
         A_rows.append(a)
-        res = test_zero(rest - sum(c * p for c, p in zip(a, phi, strict=True)), seed=seed + i)
+        res = test_zero(rest - sum((c * p for c, p in zip(a, phi, strict=True)), sp.Integer(0)), seed=seed + i)
         if not res.zero:
-            failures.append(f"{_component(i, phi[i])}: residual = {res.residual}")
-        elif res.method == "numeric":
-            method = "numeric"
+            where = res.witness()
+            failures.append(
+                f"{_component(i, phi[i])}: residual = {res.residual}"
+                + (f" (≠ 0 {where})" if where else "")
+                + ("" if res.method == "symbolic" else f" [{res.method}]")
+            )
+        else:
+            methods.append(res.method)
+        say(f"component {i + 1}/{len(phi)} ({_component(i, phi[i])}): {res.method if res.zero else 'fails'}")
     if failures:
         raise FlatnessError("certificate fails: DΦ·F − (AΦ + Bv) ≠ 0 in component(s):\n  " + "\n  ".join(failures))
     A = sp.Matrix(A_rows)
@@ -222,6 +400,7 @@ def verify(system: ContinuousSystem, cert: Certificate, *, seed: int = 0) -> Ver
         sp.expand(sum(sp.nsimplify(c, rational=True, tolerance=1e-12) * p for c, p in zip(row, phi, strict=True)))
         for row in structure.L
     )
+    boundary = chart_boundary(system, cert, F)
     return VerifiedCertificate(
         system=system,
         certificate=cert,
@@ -232,6 +411,16 @@ def verify(system: ContinuousSystem, cert: Certificate, *, seed: int = 0) -> Ver
         B=B,
         structure=structure,
         flat_outputs=flat_outputs,
-        chart_boundary=chart_boundary(system, cert, F),
-        method=method,
+        chart_boundary=boundary,
+        method=_method(methods),
     )
+
+
+def _show(e: sp.Expr) -> str:
+    """A short readable form of an expression for an error message."""
+    try:
+        if sp.count_ops(e) < 150:
+            return sp.sstr(sp.factor(sp.cancel(sp.together(e))))
+    except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
+        pass
+    return sp.sstr(e)
