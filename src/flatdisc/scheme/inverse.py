@@ -1,14 +1,22 @@
 """The inverse Φ⁻¹ of the linearizing coordinates.
 
 Closed form where the equations Φ(ξ) = z can be solved one unknown at a time: an equation
-with a single unknown of degree 1 or 2, or one that is linear in some unknown. Quadratic
-roots are written in the cancellation-free forms (−b − s₀√Δ)/(2a) and 2c/(−b − s₀√Δ),
-s₀ = sign b at the operating point, and the branch whose value at Φ(ξ₀) is ξ₀ is kept.
-Every square-root argument and every denominator becomes a guard: a negative discriminant
-or a vanishing denominator is a :class:`ChartError`, never a NaN.
+with a single unknown of degree 1 or 2, or one that is linear in some unknown. A root of
+a·y² + b·y + c = 0 is a branch y_ε = (−b + ε√Δ)/(2a), Δ = b² − 4ac, ε = ±1; the branch
+whose value at Φ(ξ₀) is ξ₀ is kept. For floating point it is evaluated per point in the
+cancellation-free form: (−b + ε√Δ)/(2a) where ε·b ≤ 0 (no cancellation in −b + ε√Δ),
+and the equal 2c/(−b − ε√Δ) where ε·b > 0 (no cancellation in −b − ε√Δ; this form stays
+finite as a → 0). The choice follows the sign of b at each evaluation, so a trajectory
+along which b changes sign keeps full relative accuracy (:attr:`ClosedForm.numeric`); the
+symbolic solution (:attr:`ClosedForm.solution`) is the one analytic form fixed by sign b
+at the operating point. Every square-root argument and every denominator becomes a
+guard: a negative discriminant or a vanishing denominator is a :class:`ChartError`,
+never a NaN.
 
 Otherwise damped Newton on Φ(ξ) = z from a guess (the current state), batched with a
-per-sample convergence mask.
+per-sample convergence mask. Once the residual is below the tolerance
+(1e-13·(1 + ‖z‖∞)), up to :data:`POLISH_STEPS` further Newton steps polish the iterate
+to rounding; each is kept only if it lowers ‖Φ(ξ) − z‖∞, so the iterate cannot drift.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from .codegen import VectorFunction
 
 MAX_BRANCHES = 16
 COND_MAX = 1e12  # DΦ counts as singular when its 1-norm condition number exceeds this
+POLISH_STEPS = 2  # Newton steps after convergence, each kept only if it lowers the residual
 
 
 def _cond1_and_inverse(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,16 +70,65 @@ def _max_abs(values) -> float:
 
 @dataclass(frozen=True)
 class Guard:
+    """A condition of the closed form's domain: ``expr`` ≥ 0 or ``expr`` ≠ 0."""
+
     expr: sp.Expr
     kind: str  # "nonnegative" (a discriminant) | "nonzero" (a denominator)
+    text: str = ""  # how a failure names it (default: the expression)
+
+    @property
+    def label(self) -> str:
+        return self.text or sp.sstr(self.expr)
 
 
 @dataclass(frozen=True)
 class ClosedForm:
-    """ξ = Φ⁻¹(z) as expressions in z, with the guards of its domain."""
+    """ξ = Φ⁻¹(z) as expressions in z, with the guards of its domain.
+
+    ``solution``: one analytic expression per component (for symbolic work);
+    ``evaluation``: the same functions written for floating point (quadratic roots in the
+    cancellation-free form chosen per evaluation, a ``Piecewise`` on the sign of b), which
+    the guards refer to. Empty ``evaluation`` means ``solution`` serves both.
+    """
 
     solution: tuple[sp.Expr, ...]
     guards: tuple[Guard, ...]
+    evaluation: tuple[sp.Expr, ...] = ()
+
+    @property
+    def numeric(self) -> tuple[sp.Expr, ...]:
+        """The expressions to evaluate in floating point."""
+        return self.evaluation or self.solution
+
+
+@dataclass(frozen=True)
+class _Root:
+    """A root of one equation for one unknown: analytic form, floating-point form, guards."""
+
+    symbolic: sp.Expr
+    numeric: sp.Expr
+    guards: tuple[Guard, ...] = ()
+
+
+def quadratic_root(a: sp.Expr, b: sp.Expr, c: sp.Expr, eps: int, s0: int = 1) -> _Root:
+    """The branch y_ε = (−b + ε√Δ)/(2a), Δ = b² − 4ac, of a·y² + b·y + c = 0.
+
+    numeric: (−b + ε√Δ)/(2a) where ε·b ≤ 0, else 2c/(−b − ε√Δ) (the same number, since
+    y₊·y₋ = c/a): each adds terms of one sign, so neither cancels, and the second is
+    finite as a → 0. symbolic: the one of the two forms that is cancellation-free where
+    sign b = ``s0`` (the sign at the operating point). The guard is the denominator of
+    the form in use (2a or −b − ε√Δ) ≠ 0; the caller adds Δ ≥ 0.
+    """
+    root = sp.sqrt(sp.expand(b**2 - 4 * a * c))
+    near = (-b + eps * root) / (2 * a)  # cancellation-free where ε·b ≤ 0
+    far_den = -b - eps * root
+    far = 2 * c / far_den  # cancellation-free where ε·b > 0
+    cond = sp.Le(eps * b, 0)
+    numeric = sp.Piecewise((near, cond), (far, True))
+    den = sp.Piecewise((2 * a, cond), (far_den, True))
+    guards = () if den.is_number else (Guard(den, "nonzero", f"{sp.sstr(2 * a)} or {sp.sstr(far_den)}"),)
+    symbolic = near if eps * s0 < 0 else far
+    return _Root(symbolic, numeric, guards)
 
 
 def _degree(eq: sp.Expr, var: sp.Symbol) -> int | None:
@@ -129,7 +187,7 @@ def solve_closed_form(
         Guard(sp.denom(sp.together(p)), "nonzero") for p in phi if not sp.denom(sp.together(p)).is_number
     ]
     unknowns = list(xi)
-    steps: list[tuple[sp.Symbol, list[tuple[sp.Expr, list[Guard]]]]] = []  # var, branches with their guards
+    steps: list[tuple[sp.Symbol, list[_Root]]] = []  # var, its branches
     while unknowns:
         cands = _candidates(eqs, unknowns)
         if not cands:
@@ -140,40 +198,41 @@ def solve_closed_form(
             c1, c0 = coeffs
             if not c1.is_number:
                 guards.append(Guard(c1, "nonzero"))
-            roots = [(sp.cancel(-c0 / c1), [])]
+            root = sp.cancel(-c0 / c1)
+            roots = [_Root(root, root)]
         else:
             a, b, c = coeffs
-            disc = sp.expand(b**2 - 4 * a * c)
             s0 = 1
             if point_z is not None:
                 bval = float(b.subs(point_z))
                 s0 = -1 if bval < 0 else 1
-            q = -b - s0 * sp.sqrt(disc)
-            guards.append(Guard(disc, "nonnegative"))
-            # each root has its own denominator: q/(2a) needs a ≠ 0, 2c/q needs q ≠ 0
-            roots = [(q / (2 * a), [] if a.is_number else [Guard(a, "nonzero")]), (2 * c / q, [Guard(q, "nonzero")])]
+            guards.append(Guard(sp.expand(b**2 - 4 * a * c), "nonnegative"))
+            # the branch ε = −s0 first: (−b − s0√Δ)/(2a), then 2c/(−b − s0√Δ)
+            roots = [quadratic_root(a, b, c, -s0, s0), quadratic_root(a, b, c, s0, s0)]
         steps.append((var, roots))
         unknowns.remove(var)
         del eqs[i]
         if len(roots) > 1 and any(e.has(var) for e in eqs):
             # a branch choice that later equations depend on: leave it to Newton
             return None
-        eqs = [sp.numer(sp.together(e.subs(var, roots[0][0]))) for e in eqs]
+        eqs = [sp.numer(sp.together(e.subs(var, roots[0].symbolic))) for e in eqs]
     if sum(1 for e in eqs if sp.simplify(e) != 0):
         return None
     # back-substitute: each step's roots may mention unknowns solved later
     choices = [range(len(r)) for _, r in steps]
     combos = list(itertools.product(*choices))[:MAX_BRANCHES]
-    best, best_guards = None, []
+    best, best_num, best_guards = None, {}, []
     for combo in combos:
         sol: dict[sp.Symbol, sp.Expr] = {}
+        num: dict[sp.Symbol, sp.Expr] = {}
         branch_guards: list[Guard] = []
         for (var, roots), pick in reversed(list(zip(steps, combo, strict=True))):
-            sol[var] = roots[pick][0].subs(sol)
-            branch_guards.extend(roots[pick][1])
+            sol[var] = roots[pick].symbolic.subs(sol)
+            num[var] = roots[pick].numeric.subs(num)
+            branch_guards.extend(roots[pick].guards)
         if point_xi is None:
             if len(combos) == 1:
-                best, best_guards = sol, branch_guards
+                best, best_num, best_guards = sol, num, branch_guards
             break
         try:
             values = [complex(sol[x].subs(point_z)) for x in xi]
@@ -181,12 +240,15 @@ def solve_closed_form(
             continue
         err = max(abs(val - point_xi[x]) for val, x in zip(values, xi, strict=True))
         if err < 1e-8 * (1 + max(abs(p) for p in point_xi.values())):
-            best, best_guards = sol, branch_guards
+            best, best_num, best_guards = sol, num, branch_guards
             break
     if best is None:
         return None
-    back = [Guard(g.expr.subs(best), g.kind) for g in (*guards, *best_guards)]
-    return ClosedForm(tuple(best[x] for x in xi), tuple(back))
+    # the guards are evaluated with the floating-point forms
+    back = [Guard(g.expr.subs(best_num), g.kind, g.text) for g in (*guards, *best_guards)]
+    numeric = tuple(best_num[x] for x in xi)
+    symbolic = tuple(best[x] for x in xi)
+    return ClosedForm(symbolic, tuple(back), () if numeric == symbolic else numeric)
 
 
 class PhiInverse:
@@ -210,10 +272,10 @@ class PhiInverse:
         self.closed_form = closed_form
         self.method = "closed-form" if closed_form is not None else "newton"
         if closed_form is not None:
-            self._sol = VectorFunction([z_syms], closed_form.solution, name="phi_inverse")
+            self._sol = VectorFunction([z_syms], closed_form.numeric, name="phi_inverse")
             self._guards = VectorFunction([z_syms], [g.expr for g in closed_form.guards], name="guards")
             self._kinds = [g.kind for g in closed_form.guards]
-            self._guard_text = [sp.sstr(g.expr) for g in closed_form.guards]
+            self._guard_text = [g.label for g in closed_form.guards]
 
     def __call__(self, z: np.ndarray, guess: np.ndarray | None = None) -> np.ndarray:
         """Φ⁻¹(z) for a batch; raises :class:`ChartError` if any sample leaves the chart."""
@@ -290,8 +352,13 @@ class PhiInverse:
         r = [a - b for a, b in zip(f, zl, strict=True)]
         norm = _max_abs(r)
 
+        inv = None  # DΦ⁻¹ of the last iteration, reused by the polishing steps
+
         def result(ok: bool, why: str):
-            xi = np.array(x, dtype=float) if ok else np.full(n, np.nan)
+            if ok:
+                xi = np.array(self._polish_point(x, r, norm, zl, inv), dtype=float)
+            else:
+                xi = np.full(n, np.nan)
             return xi, np.array(ok), np.array(why, dtype=object)
 
         for _ in range(self.maxiter):
@@ -309,6 +376,7 @@ class PhiInverse:
                 except np.linalg.LinAlgError:
                     cond = math.inf
             if not cond <= COND_MAX:
+                inv = None
                 return result(False, "singular DΦ during Newton's method (on the chart boundary)")
             dx = (inv @ np.array(r)).tolist()
             t = 1.0
@@ -330,6 +398,59 @@ class PhiInverse:
                 return result(True, "")
         return result(False, f"Newton's method for Φ⁻¹ did not converge in {self.maxiter} iterations")
 
+    def _polish_point(self, x: list[float], r: list[float], norm: float, zl: list[float], inv) -> list[float]:
+        """Up to :data:`POLISH_STEPS` Newton steps x ← x − DΦ⁻¹(Φ(x) − z) from a converged
+        iterate, each kept only if it lowers ‖Φ(x) − z‖∞ (so x cannot drift). DΦ⁻¹ is that
+        of the last iteration (a simplified Newton step: at a residual of 1e-13 it already
+        contracts to rounding), or DΦ(x)⁻¹ where the guess had converged at once."""
+        if inv is None:
+            Jl = self.jac_fn.scalar(x)
+            if Jl is None or not all(math.isfinite(c) for c in Jl):
+                return x
+            try:
+                inv = np.linalg.inv(np.array(Jl, dtype=float).reshape(self.n, self.n))
+            except np.linalg.LinAlgError:
+                return x
+        for _ in range(POLISH_STEPS):
+            if not norm > 0.0:
+                break
+            dx = (inv @ np.array(r)).tolist()
+            trial = [a - d for a, d in zip(x, dx, strict=True)]
+            ft = self.phi_fn.scalar(trial)
+            if ft is None:
+                break
+            tr = [a - b for a, b in zip(ft, zl, strict=True)]
+            tn = _max_abs(tr)
+            if not tn < norm:
+                break
+            x, r, norm = trial, tr, tn
+        return x
+
+    def _polish(self, x: np.ndarray, r: np.ndarray, norm: np.ndarray, zf: np.ndarray, inv: np.ndarray, ok) -> None:
+        """The batched :meth:`_polish_point`, in place on the samples in ``ok``; ``inv``
+        holds each sample's DΦ⁻¹ of its last iteration (NaN where it had none)."""
+        idx = np.flatnonzero(ok & (norm > 0.0))
+        if idx.size == 0:
+            return
+        fresh = idx[~np.isfinite(inv[idx]).all(axis=(-1, -2))]
+        if fresh.size:
+            J = self._jac(x[fresh])
+            good = np.isfinite(J).all(axis=(-1, -2))
+            if good.any():
+                cond, inv_f = _cond1_and_inverse(J[good])
+                inv[fresh[good]] = np.where((cond <= COND_MAX)[:, None, None], inv_f, np.nan)
+            idx = idx[np.isfinite(inv[idx]).all(axis=(-1, -2))]
+        for _ in range(POLISH_STEPS):
+            if idx.size == 0:
+                break
+            trial = x[idx] - np.einsum("...ij,...j->...i", inv[idx], r[idx])
+            tr = self.phi_fn(trial) - zf[idx]
+            tn = np.abs(tr).max(axis=-1)
+            better = np.isfinite(tn) & (tn < norm[idx])
+            a = idx[better]
+            x[a], r[a], norm[a] = trial[better], tr[better], tn[better]
+            idx = a[norm[a] > 0.0]
+
     def _newton(self, z, guess):
         shape = z.shape
         zf = z.reshape(-1, self.n)
@@ -341,6 +462,7 @@ class PhiInverse:
         scale = 1 + np.abs(zf).max(axis=-1)
         r = self.phi_fn(x) - zf
         norm = np.abs(r).max(axis=-1)
+        last_inv = np.full((count, self.n, self.n), np.nan)  # for the polishing steps
         for _ in range(self.maxiter):
             ok |= (norm <= self.tol * scale) & ~failed
             active = ~ok & ~failed
@@ -360,6 +482,7 @@ class PhiInverse:
             idx, inv = idx[~sing], inv[~sing]
             if idx.size == 0:
                 continue
+            last_inv[idx] = inv
             dx = np.einsum("...ij,...j->...i", inv, r[idx])
             t = np.ones(idx.size)
             pending = np.ones(idx.size, dtype=bool)
@@ -386,5 +509,6 @@ class PhiInverse:
             x[idx], r[idx], norm[idx] = new_x, new_r, new_norm
         left = ~ok & ~failed
         reason[left] = f"Newton's method for Φ⁻¹ did not converge in {self.maxiter} iterations"
+        self._polish(x, r, norm, zf, last_inv, ok)
         x[~ok] = np.nan
         return x.reshape(shape), ok.reshape(shape[:-1]), reason.reshape(shape[:-1])

@@ -285,7 +285,7 @@ class StepKernel:
         for group, name in ((ss, "_s"), (gs, "_g"), (rs, "_r")):
             for i, sym in enumerate(group):
                 prog.local(sym, f"{name}{i}")
-        prog.assign([*ss, *gs], [e.xreplace(to_w) for e in (*cf.solution, *(g.expr for g in cf.guards))])
+        prog.assign([*ss, *gs], [e.xreplace(to_w) for e in (*cf.numeric, *(g.expr for g in cf.guards))])
         prog.assign(rs, [e.xreplace(dict(zip(xi, ss, strict=True))) for e in phi])
         np_tests, py_tests = [], []
         for j, g in enumerate(cf.guards):
