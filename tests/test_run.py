@@ -152,9 +152,15 @@ def test_run_json_and_files(capsys, tmp_path):
         "flatness_residual_max",
         "relative_error_max",
         "tracking_error_final",
+        "tracking_error_max",
+        "model_error_max_abs",
         "complete",
+        "verdict",
+        "verdict_reason",
+        "convergence",
     }
     assert keys <= set(summ) and summ == json.loads((out / "summary.json").read_text())
+    assert summ["verdict"] == "converged"
     rows = list(csv.reader((out / "trajectory.csv").open()))
     assert rows[0][:4] == ["k", "t", "x1_model", "x2_model"] and len(rows) == 202
     # the summary's figures are computed from the recorded trajectory

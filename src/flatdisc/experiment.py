@@ -21,7 +21,7 @@ from .results.figure import figure_png
 from .results.io import atomic_write_bytes, atomic_write_text, csv_text, json_text
 from .results.progress import Progress
 from .scheme.lifted import DiscreteModel, discretize
-from .simulation.closed_loop import ClosedLoopResult, simulate
+from .simulation.closed_loop import ClosedLoopResult, check_initial_state, simulate, tracking_verdict
 from .simulation.plant import Plant
 
 
@@ -81,6 +81,10 @@ def run_experiment(problem: Problem, *, allow_unstable: bool = False, progress: 
         ref = discrete_reference(model.linear, vc.structure, problem.reference, problem.time, steps)
     except ConfigError as exc:
         raise ConfigError(f"{problem.source}: [reference] {exc}") from None
+    xi0 = np.array([*sim.initial_state, *sim.initial_compensator], dtype=float)
+    with np.errstate(all="ignore"):
+        v0 = ref.v[0] + K @ (model.phi(xi0) - ref.z[0]) if len(ref.v) else np.zeros(model.n_v)
+    check_initial_state(model, xi0, v0, where=f"{problem.source}: [simulation]")
     plant = Plant(problem.system, method=sim.method, rtol=sim.rtol, atol=sim.atol)
     bar = Progress(steps, "closed loop") if progress else None
     try:
@@ -105,7 +109,10 @@ def summary(exp: Experiment) -> dict[str, Any]:
     """The figures of merit of a run (the keys of ``summary.json``)."""
     p, r = exp.problem, exp.result
     n_done = len(r.t) - 1
-    track = np.abs(r.flat_plant[-1] - r.flat_ref[-1])
+    err = np.abs(r.flat_plant - r.flat_ref)
+    track = err[-1]
+    model_err = np.abs(r.x_model - r.x_plant)
+    verdict = tracking_verdict(r)
     out: dict[str, Any] = {
         "name": p.name,
         "h": p.h,
@@ -123,11 +130,25 @@ def summary(exp: Experiment) -> dict[str, Any]:
         "discrete_flat_output_rows": exp.model.linear.structure.L,
         "flatness_residual_max": float(r.residual.max()) if len(r.residual) else 0.0,
         "relative_error_max": float(r.relative_error.max()),
+        "model_error_max_abs": float(np.linalg.norm(r.x_model - r.x_plant, axis=1).max()),
+        "model_error_max_abs_per_state": model_err.max(axis=0),
         "tracking_error_final": track,
         "tracking_time": float(r.t[n_done]),
-        "tracking_error_rms": np.sqrt(np.mean((r.flat_plant - r.flat_ref) ** 2, axis=0)),
+        "tracking_error_rms": np.sqrt(np.mean(err**2, axis=0)),
+        "tracking_error_max": err.max(axis=0),
         "plant": {"method": p.simulation.method, "rtol": p.simulation.rtol, "atol": p.simulation.atol},
         "complete": r.complete,
+        "verdict": verdict.verdict,
+        "verdict_reason": verdict.reason,
+        "convergence": {
+            "window_steps": verdict.window,
+            "window_seconds": verdict.window * p.h,
+            "scale": verdict.scale,
+            "tolerance": verdict.tolerance,
+            "tracking_error_window_max": verdict.tail_max,
+            # None where the run has no window before the last one
+            "tracking_error_previous_window_max": [float(c) if np.isfinite(c) else None for c in verdict.previous_max],
+        },
     }
     if r.error is not None:
         out["error"] = {

@@ -1,4 +1,8 @@
-"""`flatdisc run [CONFIG] [--out DIR] [--json] [--allow-unstable]`."""
+"""`flatdisc run [CONFIG] [--out DIR] [--json] [--allow-unstable] [--strict]`.
+
+A complete run whose tracking did not converge (summary ``"verdict": "diverged"``) prints a
+warning line on stderr and exits 0, or with ``--strict`` ends in a :class:`TrackingError`
+(exit 3) after writing its outputs."""
 
 from __future__ import annotations
 
@@ -15,10 +19,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("flatdisc-out"), help="output folder (default: ./flatdisc-out)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--allow-unstable", action="store_true", help="run even if A_h + B_h K is not Schur stable")
+    p.add_argument("--strict", action="store_true", help="exit 3 (TrackingError) when the tracking does not converge")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..errors import TrackingError
     from ..experiment import run_config
     from ..results.io import json_text
 
@@ -30,11 +36,18 @@ def run(args: argparse.Namespace) -> int:
         print(format_run(summ, args.out))
     if error is not None:
         raise error
+    if summ["verdict"] != "converged":
+        message = f"tracking failed (verdict {summ['verdict']}): {summ['verdict_reason']}"
+        if getattr(args, "strict", False):
+            raise TrackingError(message)
+        sys.stdout.flush()
+        print(f"flatdisc: warning: {message} (--strict makes this exit 3)", file=sys.stderr)
     return 0
 
 
 def format_run(summ: dict, out: Path) -> str:
     state = "complete" if summ["complete"] else f"INCOMPLETE after {summ['steps_completed']} of {summ['steps']} steps"
+    state += f", tracking {summ['verdict']}"
     eig = ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in summ["closed_loop_eigenvalues"])
     track = ", ".join(f"{e:.3e}" for e in summ["tracking_error_final"])
     return "\n".join(
@@ -43,8 +56,9 @@ def format_run(summ: dict, out: Path) -> str:
             f"  scheme: {summ['scheme']}",
             f"  eigenvalues of A_h + B_h K: {eig} (spectral radius {summ['spectral_radius']:.4g})",
             f"  flatness residual max: {summ['flatness_residual_max']:.3e}",
-            f"  relative model error max: {summ['relative_error_max']:.3e}",
+            f"  model error max: {summ['model_error_max_abs']:.3e} (relative {summ['relative_error_max']:.3e})",
             f"  final tracking error |φ(x(T), y[N]) − φ*(T)|: {track}",
+            f"  verdict: {summ['verdict']}: {summ['verdict_reason']}",
             f"  wrote {out / 'summary.json'}, {out / 'trajectory.csv'}, {out / 'figure.png'}",
         ]
     )
