@@ -150,31 +150,42 @@ def test_quadratic_with_vanishing_leading_coefficient():
 
 
 CC = shutil.which("cc") or shutil.which("gcc")
+DP = ctypes.POINTER(ctypes.c_double)
+
+
+def compile_c(model: fd.DiscreteModel, folder) -> ctypes.CDLL:
+    """The exported C model as a shared library, with flatdisc_phi_inverse and flatdisc_step."""
+    write_c(model, folder)
+    lib_path = folder / "libmodel.so"
+    subprocess.run(
+        [CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", "-shared", "-fPIC"]
+        + ["-o", str(lib_path), str(folder / "flatdisc_model.c"), "-lm"],
+        check=True,
+        capture_output=True,
+    )
+    lib = ctypes.CDLL(str(lib_path))
+    for name in ("flatdisc_phi_inverse", "flatdisc_step"):
+        getattr(lib, name).argtypes = [DP, DP, DP]
+        getattr(lib, name).restype = ctypes.c_int
+    return lib
+
+
+def c_call(fn, a: np.ndarray | None, b: np.ndarray | None, size: int) -> tuple[int, np.ndarray]:
+    args = [None if x is None else np.ascontiguousarray(x, dtype=float) for x in (a, b)]
+    out = np.empty(size)
+    code = fn(*(None if x is None else x.ctypes.data_as(DP) for x in args), out.ctypes.data_as(DP))
+    return code, out
 
 
 @pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
 def test_exported_c_root_across_the_sign_of_b(quad_model, tmp_path):
     """The exported C evaluates the same per-point cancellation-free form."""
-    write_c(quad_model, tmp_path)
-    lib_path = tmp_path / "libquad.so"
-    subprocess.run(
-        [CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", "-shared", "-fPIC"]
-        + ["-o", str(lib_path), str(tmp_path / "flatdisc_model.c"), "-lm"],
-        check=True,
-        capture_output=True,
-    )
-    lib = ctypes.CDLL(str(lib_path))
-    dp = ctypes.POINTER(ctypes.c_double)
-    lib.flatdisc_phi_inverse.argtypes = [dp, dp, dp]
-    lib.flatdisc_phi_inverse.restype = ctypes.c_int
+    lib = compile_c(quad_model, tmp_path)
     z = sign_change_points()
     out = np.empty_like(z)
     for i, p in enumerate(z):
-        p = np.ascontiguousarray(p)
-        res = np.empty(2)
-        code = lib.flatdisc_phi_inverse(p.ctypes.data_as(dp), None, res.ctypes.data_as(dp))
+        code, out[i] = c_call(lib.flatdisc_phi_inverse, p, None, 2)
         assert code == 0, (p, code)
-        out[i] = res
     assert_root_to_rounding(out, z)
 
 
@@ -235,3 +246,15 @@ def test_polishing_does_not_move_an_exact_preimage():
         single = model.inverse(z, p + 1e-3)
         assert np.abs(model.phi(single) - z).max() <= 4 * EPS * (1 + np.abs(z).max())
         assert np.abs(single - p).max() <= 1e-14
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
+def test_exported_c_newton_is_polished(tmp_path):
+    """The exported C Newton Φ⁻¹ polishes too: its steps satisfy the flatness identity to
+    a few ulps along a long unicycle run, as the Python model's do."""
+    model, xi, v, w = newton_run(bundled_example("unicycle"), 0.00625, 400)
+    lib = compile_c(model, tmp_path)
+    for k in range(len(v)):
+        code, out = c_call(lib.flatdisc_step, xi[k], v[k], model.n_xi)
+        assert code == 0
+        assert np.abs(model.phi(out) - w[k]).max() <= 4 * EPS * (1 + np.abs(w[k]).max())
