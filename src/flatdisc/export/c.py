@@ -25,10 +25,11 @@ vanishing denominator of the closed-form inverse, a failed round trip Φ(ξ⁺) 
 not converging or meeting a singular DΦ, a vanishing denominator of ψ, a non-finite
 value); they then leave their output untouched, never writing NaN. The acceptance tests
 are those of the Python implementation (thresholds 1e-12 on denominators, 1e-8(1+‖z‖∞)
-on the round trip; Newton: tolerance 1e-12(1+‖z‖∞), at most 60 iterations, backtracking
-line search of 30 halvings). One difference: Python declares DΦ singular when its 2-norm
-condition number exceeds 1e12, C when its 1-norm condition number (exact, from an LU
-factorisation with partial pivoting) does.
+on the round trip; Newton: tolerance 1e-13(1+‖z‖∞), at most 60 iterations, backtracking
+line search of 30 halvings, then up to two polishing Newton steps, each kept only if it
+lowers the residual, so the result is Φ⁻¹(z) to rounding). One difference: Python declares
+DΦ singular when its 2-norm condition number exceeds 1e12, C when its 1-norm condition
+number (exact, from an LU factorisation with partial pivoting) does.
 """
 
 from __future__ import annotations
