@@ -53,7 +53,12 @@ def exact(nominal):
 def test_solve_ivp_sweep_equals_run_sample_by_sample(seed_problem, nominal, exact):
     for i, x0 in enumerate(STATES):
         sim = dataclasses.replace(seed_problem.simulation, initial_state=tuple(x0))
-        exp = run_experiment(dataclasses.replace(seed_problem, simulation=sim), progress=False) if i else nominal
+        try:
+            exp = run_experiment(dataclasses.replace(seed_problem, simulation=sim), progress=False) if i else nominal
+        except ConfigError as exc:
+            # `run` refuses an initial state on the chart boundary before the first step
+            assert "chart boundary" in str(exc) and exact.status[i] == "chart_exit" and exact.exit_step[i] == 0
+            continue
         s, r = summary(exp), exp.result
         assert exact.steps_completed[i] == r.steps
         # equal to rounding (the batched products z @ Kᵀ may round differently from K @ z)
@@ -64,7 +69,8 @@ def test_solve_ivp_sweep_equals_run_sample_by_sample(seed_problem, nominal, exac
             assert exact.status[i] == "complete" and exact.exit_step[i] == -1
         else:
             assert exact.status[i] == "chart_exit"
-            assert exact.exit_step[i] == r.error.step and exact.reason[i] == r.error.reason
+            # `run` explains the exit (boundary reached or Φ⁻¹ failed) around the sweep's reason
+            assert exact.exit_step[i] == r.error.step and exact.reason[i] in r.error.reason
 
 
 def test_chart_exits_are_recorded_and_do_not_stop_the_others(exact):
