@@ -69,7 +69,8 @@ class ChartBoundary:
         vc = model.certificate
         values = vc.system.parameter_values()
         self._syms = (*vc.xi, *vc.v)
-        self.factors = tuple(sp.sympify(f).subs(values) for f in vc.chart_boundary)
+        # a factor that is a number once the parameters are substituted never vanishes
+        self.factors = tuple(g for g in (f.subs(values) for f in vc.chart_boundary) if not g.is_number)
         self._terms = [sp.Add.make_args(f) for f in self.factors]
 
     @staticmethod
