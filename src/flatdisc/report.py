@@ -36,6 +36,14 @@ def linear_form(row: np.ndarray, terms: list[sp.Expr]) -> str:
 def check_report(problem: Problem, vc: VerifiedCertificate) -> dict[str, Any]:
     """The facts `flatdisc check` prints: A, B, chains, flat outputs, discrete flat
     outputs for the configured map, chart boundary."""
+    numeric_params = {
+        p: sp.Rational(repr(float(val))) for p, val in problem.system.parameters.items() if val is not None
+    }
+
+    def shown(M: sp.Matrix) -> list[list[Any]]:
+        """Entries with the numeric parameter values substituted (symbolic ones stay)."""
+        return [[_num(e) if e.is_number else sp.sstr(e) for e in row] for row in M.subs(numeric_params).tolist()]
+
     report: dict[str, Any] = {
         "name": problem.name,
         "verified": True,
@@ -43,8 +51,8 @@ def check_report(problem: Problem, vc: VerifiedCertificate) -> dict[str, Any]:
         "states": [str(s) for s in vc.xi],
         "new_inputs": [str(s) for s in vc.v],
         "coordinates": [sp.sstr(p) for p in vc.phi],
-        "A": [[_num(e) if e.is_number else sp.sstr(e) for e in row] for row in vc.A.tolist()],
-        "B": [[_num(e) if e.is_number else sp.sstr(e) for e in row] for row in vc.B.tolist()],
+        "A": shown(vc.A),
+        "B": shown(vc.B),
         "controllability_indices": list(vc.kappa),
         "flat_outputs": [sp.sstr(e) for e in vc.flat_outputs],
         "chart_boundary": [sp.sstr(e) for e in vc.chart_boundary],

@@ -278,6 +278,38 @@ def _factors(src: sp.Expr) -> list[sp.Expr]:
         return [src]
 
 
+def _circle_sources(e: sp.Expr) -> list[sp.Expr] | None:
+    """The irreducible factors of numerator and denominator of e as polynomials in the
+    variables, sin θ and cos θ, without those that are constant modulo
+    sin² θ + cos² θ = 1 (None where e has other non-rational atoms)."""
+    alg = Algebraizer(keep_constants=True)
+    R = alg(e)
+    if not alg.exact or alg.atoms:
+        return None
+    back = {x: f(theta) for theta, pair in alg.circles.items() for x, f in zip(pair, (sp.sin, sp.cos), strict=True)}
+    out = []
+    for part in sp.fraction(sp.cancel(sp.together(R))):
+        for fac in _factors(part):
+            red = fac
+            for s, c in alg.circles.values():
+                red = sp.rem(sp.expand(red), s**2 + c**2 - 1, s) if red.has(s) else red
+            if not sp.expand(red).is_number:
+                out.append(fac.xreplace(back))
+    return out
+
+
+def _readable(fac: sp.Expr) -> sp.Expr:
+    """A trigonometric factor in its shortest form (cos(θ0 − θ1) rather than its expansion)."""
+    if fac.has(sp.sin, sp.cos) and sp.count_ops(fac) < 60:
+        try:
+            short = sp.trigsimp(fac)
+            if sp.count_ops(short) < sp.count_ops(fac):
+                return short
+        except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
+            pass
+    return fac
+
+
 def _simplified(e: sp.Expr) -> sp.Expr:
     try:
         return reduce(e)
@@ -286,13 +318,17 @@ def _simplified(e: sp.Expr) -> sp.Expr:
 
 
 def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr, ...]) -> tuple[sp.Expr, ...]:
-    """Factors of det DΦ (numerator and denominator) and of the denominators of ψ, g, F,
-    each up to sign, without duplicates; a source that cannot be factored is reported
-    unfactored."""
+    """Factors of det DΦ (numerator and denominator) and of the denominators of ψ, g, F
+    that depend on ξ, each up to sign, without duplicates; det DΦ is factored as a
+    polynomial in sin θ, cos θ without the factors that are constant modulo
+    sin² θ + cos² θ = 1, and a source that cannot be factored is reported unfactored."""
     xi = (*system.states, *cert.compensator_states)
     D = sp.Matrix(cert.coordinates).jacobian(xi)
-    det = _simplified(D.det(method="berkowitz"))
-    sources = [sp.numer(det), sp.denom(det)]
+    det = D.det(method="berkowitz")
+    sources = _circle_sources(det)
+    if sources is None:
+        det = _simplified(det)
+        sources = [sp.numer(det), sp.denom(det)]
     for e in (*cert.feedback, *cert.compensator_dynamics, *F):
         sources.append(sp.denom(sp.together(e)))
     found: list[sp.Expr] = []
@@ -300,8 +336,9 @@ def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr
         if src.is_number:
             continue
         for fac in _factors(src):
-            if _simplified(fac).is_number:
-                continue
+            if not (fac.free_symbols & set(xi)) or _simplified(fac).is_number:
+                continue  # constant, or a condition on the parameters only
+            fac = _readable(fac)
             if fac.could_extract_minus_sign():
                 fac = -fac
             if not any(sp.expand(fac - g) == 0 for g in found):
@@ -366,6 +403,7 @@ def verify(
 
     rests = [Li - Bv[i] for i, Li in enumerate(L)]
     fits = fitter.rows(rests)
+    say("A fitted")
     A_rows, failures = [], []
     for i, (rest, a) in enumerate(zip(rests, fits, strict=True)):
         if a is None:
@@ -400,6 +438,7 @@ def verify(
         sp.expand(sum(sp.nsimplify(c, rational=True, tolerance=1e-12) * p for c, p in zip(row, phi, strict=True)))
         for row in structure.L
     )
+    say("chart boundary")
     boundary = chart_boundary(system, cert, F)
     return VerifiedCertificate(
         system=system,

@@ -4,7 +4,27 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+import time
 from pathlib import Path
+from typing import TextIO
+
+
+class StatusLines:
+    """Progress lines on stderr for a verification that takes a while: silent for the
+    first ``delay`` seconds, then one line per step with the elapsed time."""
+
+    def __init__(self, label: str, *, delay: float = 2.0, stream: TextIO | None = None) -> None:
+        self.label = label
+        self.delay = delay
+        self.stream = stream if stream is not None else sys.stderr
+        self.start = time.perf_counter()
+
+    def __call__(self, line: str) -> None:
+        elapsed = time.perf_counter() - self.start
+        if elapsed >= self.delay:
+            self.stream.write(f"{self.label}: {line} [{elapsed:.1f} s]\n")
+            self.stream.flush()
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,8 +39,11 @@ def run(args: argparse.Namespace) -> int:
     from ..model.config import load
     from ..report import check_report, format_check
 
+    lines = StatusLines(f"flatdisc check {args.config.name}")
     problem = load(args.config)
-    vc = verify(problem.system, problem.certificate)
+    lines("loaded")
+    vc = verify(problem.system, problem.certificate, progress=lines)
+    lines(f"verified ({vc.method}); building the report")
     report = check_report(problem, vc)
     print(json.dumps(report, indent=2) if args.json else format_check(report))
     return 0
