@@ -272,3 +272,16 @@ def test_newton_failure_inside_the_chart_is_an_inverse_error(unicycle_run):
     xi1 = model.step(xi0, v0)
     assert np.allclose(model.phi(xi1), model.linear.step(model.phi(xi0), v0), atol=1e-12)
     assert abs(xi1[3]) > 0.1  # speed ≠ 0
+
+
+def test_singular_feedback_names_the_boundary_factor(unicycle_run):
+    # straight into the loop (no pre-run check) at zero speed: ψ divides by the speed
+    p, vc, model, K = unicycle_run
+    from flatdisc.control.reference import discrete_reference
+
+    ref = discrete_reference(model.linear, vc.structure, p.reference, p.time, 5)
+    plant = Plant(p.system)
+    r = simulate(model, plant, ref, K, np.array(p.simulation.initial_state), np.zeros(1), reset_every=0)
+    assert not r.complete and r.exit_kind == "boundary" and r.error.step == 0
+    assert type(r.error) is ChartError and "chart boundary speed = 0" in str(r.error)
+    assert tracking_verdict(r).verdict == "chart_exit"

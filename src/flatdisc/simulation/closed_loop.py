@@ -33,7 +33,7 @@ from ..scheme.lifted import DiscreteModel
 from .plant import Plant
 
 MODEL_BLOW_UP = 1e12
-AT_BOUNDARY = 1e-6  # |b_j| ≤ AT_BOUNDARY · Σ|terms of b_j|: the point is on the chart boundary b_j = 0
+AT_BOUNDARY = 1e-6  # |b_j| ≤ AT_BOUNDARY · max(1, Σ|terms of b_j|): the point is on the boundary b_j = 0
 ON_BOUNDARY_INITIAL = 1e-10  # the same test for the initial state (a stricter one: it is not a limit)
 VERDICT_RTOL = 0.1  # tolerance: 10 % of the manoeuvre's size …
 VERDICT_ATOL = 1e-3  # … plus 1e-3 · (1 + max|φ*_i|)
@@ -44,7 +44,8 @@ VERDICT_GROWTH = 2.0  # an error more than doubling from one window to the next 
 @dataclass(frozen=True)
 class BoundaryValue:
     """One chart boundary factor b at a point: its value and the size Σ|t_i| of its terms
-    b = Σ t_i there (the scale against which b = 0 is judged: cancellation, not units)."""
+    b = Σ t_i there; b = 0 is judged against max(1, Σ|t_i|) (cancellation among large terms,
+    an absolute floor for a lone term such as a speed or cos θ)."""
 
     factor: str
     value: float
@@ -52,10 +53,10 @@ class BoundaryValue:
 
     @property
     def relative(self) -> float:
-        """|b| / Σ|t_i| (0 on the boundary, 1 when no terms cancel; NaN if undefined)."""
+        """|b| / max(1, Σ|t_i|) (0 on the boundary; NaN if undefined)."""
         if not math.isfinite(self.value):
             return math.nan
-        return abs(self.value) / self.scale if self.scale > 0 else 0.0
+        return abs(self.value) / max(1.0, self.scale)
 
     def __str__(self) -> str:
         return f"{self.factor} = {self.value:.3g}"
@@ -170,7 +171,7 @@ def explain_feedback_failure(model: DiscreteModel, xi: np.ndarray, v: np.ndarray
 def check_initial_state(model: DiscreteModel, xi0: np.ndarray, v0: np.ndarray, *, where: str = "") -> None:
     """Before a run: ξ₀ is inside the chart and Φ⁻¹(Φ(ξ₀)) = ξ₀.
 
-    * every chart boundary factor b_j(ξ₀, v₀) is defined and |b_j| > 1e-10 Σ|terms of b_j|,
+    * every chart boundary factor b_j(ξ₀, v₀) is defined and |b_j| > 1e-10 max(1, Σ|terms of b_j|),
       Φ(ξ₀) is finite and the feedback ψ(ξ₀, v₀) is defined at the first input
       v₀ = v*[0] + K(Φ(ξ₀) − z*[0]) — else a :class:`ConfigError` (the user's initial state);
     * ‖Φ⁻¹(Φ(ξ₀)) − ξ₀‖∞ ≤ (1e-8 + 1e-13 κ₁(DΦ(ξ₀)))(1 + ‖ξ₀‖∞), Newton started from ξ₀
@@ -327,7 +328,10 @@ def simulate(
                 exit_kind = "blow_up"
             else:
                 explain = explain_feedback_failure if stage == "feedback" else explain_step_failure
-                exc = explain(model, xi, np.asarray(v, dtype=float), exc)
+                try:
+                    exc = explain(model, xi, np.asarray(v, dtype=float), exc)
+                except (ArithmeticError, ValueError, TypeError, np.linalg.LinAlgError):  # pragma: no cover
+                    pass  # the diagnosis is an addition: without it the original error stands
                 exit_kind = "inverse" if isinstance(exc, InverseError) else "boundary"
             error = exc.located(step=k, time=t0)
             break
