@@ -152,3 +152,61 @@ def test_feedback_with_rational_powers_in_the_denominator(feedback):
     vc = fd.verify(prob.system, prob.certificate)
     assert vc.kappa == (1,) and vc.method == "symbolic"
     assert len(vc.chart_boundary) >= 1
+
+
+def test_large_rational_residuals_are_decided_by_exact_evaluation(monkeypatch):
+    """Above the size limit no normal form is computed: a zero residual is accepted on exact
+    evaluations with the Schwartz–Zippel bound, a non-zero one is still refused."""
+    monkeypatch.setattr(zero_test, "SYMBOLIC_LIMIT", 0)
+    x, y = sp.symbols("x y")
+    zero = (x + y) ** 6 - sp.expand((x + y) ** 6) + sp.sin(x) ** 2 + sp.cos(x) ** 2 - 1
+    res = zero_test.test_zero(zero)
+    assert res.zero and res.method.startswith("numeric at 4 points, exact rational arithmetic")
+    assert not zero_test.test_zero(zero + (x * y) ** 60 / 10**40).zero
+
+
+def test_mass_spring_check_cli_reports_the_numeric_A_and_the_method(tmp_path, capsys):
+    import json
+
+    from flatdisc.cli import main
+
+    text = """
+name = "mass-spring"
+[parameters]
+k = 2
+m = 0.5
+[system]
+states = ["q", "p"]
+inputs = ["F"]
+dynamics = ["p", "-(k/m)*q + F/m"]
+[linearization]
+compensator_states = []
+new_inputs = ["v"]
+compensator_dynamics = []
+feedback = ["v"]
+coordinates = ["q", "p"]
+[discretization]
+map = "alpha"
+alpha = 0.0
+h = 0.05
+"""
+    path = tmp_path / "ms.toml"
+    path.write_text(text)
+    assert main(["check", str(path), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["A"] == [[0, 1], [-4, 0]] and rep["B"] == [[0], [2]]
+    assert rep["verification"] == "symbolic"
+
+
+def test_progress_lines_go_to_stderr_after_the_delay(seed_problem):
+    import io
+
+    from flatdisc.commands.check import StatusLines
+
+    buf = io.StringIO()
+    fd.verify(seed_problem.system, seed_problem.certificate, progress=StatusLines("check", delay=0.0, stream=buf))
+    lines = buf.getvalue().splitlines()
+    assert len(lines) >= 5 and all(line.startswith("check: ") for line in lines)
+    quiet = io.StringIO()
+    fd.verify(seed_problem.system, seed_problem.certificate, progress=StatusLines("check", delay=1e9, stream=quiet))
+    assert quiet.getvalue() == ""

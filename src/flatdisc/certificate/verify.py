@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import mpmath
 import numpy as np
 import sympy as sp
+from sympy.matrices.exceptions import NonInvertibleMatrixError
 
 from ..errors import ConfigError, FlatnessError
 from ..model.system import Certificate, ContinuousSystem
@@ -164,11 +165,13 @@ class _Fitter:
         return sp.cancel(sp.together(e.xreplace(pt)))
 
     def rows(self, rests: list[sp.Expr]) -> list[list[sp.Expr] | None]:
-        """Constant rows a_i with rest_i ≡ a_i·Φ (None where ∇r·DΦ⁻¹ is not constant)."""
+        """Constant rows a_i with rest_i ≡ a_i·Φ (None where ∇r·DΦ⁻¹ is not constant).
+
+        Non-rational atoms (exp(x), √(1 + x²), …) are variables of the exact solve; where
+        that leaves a row non-constant (the atoms are related), the row is fitted in mpmath.
+        """
         J = sp.Matrix([[sp.diff(r, x) for x in self.xi] for r in rests])
         J_alg = J.applyfunc(self.alg)
-        if not self.alg.exact:
-            return self._rows_numeric(J)
         exprs = [*self.D_alg, *J_alg]
         p1 = self._solve_at(J_alg, self._point(exprs))
         base = {k: val for k, val in p1[0].items() if k in set(self.params)}
@@ -177,10 +180,15 @@ class _Fitter:
         p3 = self._solve_at(J_alg, {**p1[0], **fresh})
         out: list[list[sp.Expr] | None] = []
         symbolic: sp.Matrix | None = None
+        numeric: list[list[sp.Expr] | None] | None = None
         for i in range(len(rests)):
             a1, a2, a3 = p1[1][i, :], p2[1][i, :], p3[1][i, :]
             if any(not _same(x, y) for x, y in zip(a1, a2, strict=True)):
-                out.append(None)
+                if self.alg.exact:
+                    out.append(None)
+                else:
+                    numeric = numeric if numeric is not None else self._rows_numeric(J)
+                    out.append(numeric[i])
                 continue
             if all(_same(x, y) for x, y in zip(a1, a3, strict=True)):
                 out.append([_tidy(c) for c in a1])
@@ -202,7 +210,7 @@ class _Fitter:
                     raise ZeroDivisionError
                 sol = D0.T.LUsolve(J0.T).T
                 return point, sol.applyfunc(lambda c: sp.cancel(sp.together(c)))
-            except (ValueError, ZeroDivisionError, sp.matrices.common.NonInvertibleMatrixError):
+            except (ValueError, ZeroDivisionError, NonInvertibleMatrixError):
                 keep = {k: val for k, val in point.items() if k in set(self.params)}
                 point = {**self._point(exprs), **keep}
         raise FlatnessError("DΦ is singular at every random point tried: Φ is not a chart")
@@ -224,9 +232,9 @@ class _Fitter:
                     try:
                         D0 = mpmath.matrix(fD(*pt.values()))
                         J0 = mpmath.matrix(fJ(*pt.values()))
-                        fits.append((pt, mpmath.lu_solve(D0.T, J0.T).T))
+                        fits.append((pt, J0 * mpmath.inverse(D0)))  # rows a_i = ∇r_i · DΦ⁻¹
                         break
-                    except (ZeroDivisionError, ValueError, TypeError):
+                    except (ZeroDivisionError, ValueError, TypeError):  # a pole or a singular DΦ
                         continue
                 else:
                     return [None] * J.rows
@@ -237,7 +245,8 @@ class _Fitter:
                 if not all(_close(x, y) for x, y in (*zip(a1, a2, strict=True), *zip(a1, a3, strict=True))):
                     out.append(None)
                     continue
-                out.append([_recover(x) for x in a1])
+                row = [_recover(x) for x in a1]
+                out.append(None if any(c is None for c in row) else row)
         return out
 
 
@@ -245,11 +254,14 @@ def _close(x, y) -> bool:
     return abs(x - y) <= mpmath.mpf(10) ** -40 * (1 + abs(x))
 
 
-def _recover(x) -> sp.Expr:
-    """An exact constant for a 60-digit value: a rational within 1e-40 (for a decimal
-    coefficient with up to ~19 digits this is the coefficient itself)."""
+def _recover(x) -> sp.Expr | None:
+    """An exact constant for a 60-digit value: a rational within 1e-40 with a denominator
+    of at most 10²⁰ (a decimal coefficient of up to 20 digits is found exactly), else None.
+    The bound keeps a wrong guess detectable: an irrational constant is then missed by
+    more than 1e-40, far above the 50-digit threshold of the numeric decision."""
     f = sp.Float(mpmath.nstr(x, 60, strip_zeros=False), 60)
-    return sp.nsimplify(f, rational=True, tolerance=sp.Float(10) ** -40)
+    r = sp.nsimplify(f, rational=True, tolerance=sp.Float(10) ** -40)
+    return r if r.is_Rational and r.q <= 10**20 else None
 
 
 def _same(x: sp.Expr, y: sp.Expr) -> bool:

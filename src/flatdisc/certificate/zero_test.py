@@ -121,6 +121,9 @@ class Algebraizer:
             out = e.func(*(self._walk(a) for a in e.args))
         elif e.is_Pow and e.exp.is_Integer:
             out = self._walk(e.base) ** e.exp
+        elif e.is_Pow and e.exp.is_Rational and not e.base.is_number:
+            # b^(p/q) = (b^(1/q))^p: one atom per root, so √b, 1/√b and b^(3/2) stay related
+            out = self._atom(e.base ** sp.Rational(1, e.exp.q)) ** e.exp.p
         elif isinstance(e, (sp.sin, sp.cos)) and e.args[0].is_Symbol:
             s, c = self.circle(e.args[0])
             out = s if isinstance(e, sp.sin) else c
@@ -325,7 +328,7 @@ def _display(expr: sp.Expr) -> sp.Expr:
 
 
 def _sz_method(points: int, degree: int) -> str:
-    bound = (degree / (2 * RANGE)) ** points if degree else 0.0
+    bound = (degree / RANGE) ** points if degree else 0.0  # |S| ≥ RANGE (positive symbols)
     exp10 = math.floor(math.log10(bound)) + 1 if bound > 0 else -300
     return f"numeric at {points} points, exact rational arithmetic (Schwartz–Zippel: P(error) < 1e{exp10})"
 
