@@ -151,7 +151,10 @@ def test_feedback_with_rational_powers_in_the_denominator(feedback):
     prob = _scalar([f"u*{g}"], ["x1"], states=("x1",), feedback=(feedback,))
     vc = fd.verify(prob.system, prob.certificate)
     assert vc.kappa == (1,) and vc.method == "symbolic"
-    assert len(vc.chart_boundary) >= 1
+    # G = b^(3/2) vanishes where its base b does: the boundary is b = 0, not an exception
+    (x1,) = prob.system.states
+    base = x1**2 + 4 if "4" in feedback else x1**2 + 1
+    assert vc.chart_boundary == (base,)
 
 
 def test_large_rational_residuals_are_decided_by_exact_evaluation(monkeypatch):

@@ -282,7 +282,10 @@ def _tidy(c: sp.Expr) -> sp.Expr:
 
 def _factors(src: sp.Expr) -> list[sp.Expr]:
     """Irreducible factors of ``src``, or ``src`` itself where SymPy cannot factor it
-    (e.g. powers with rational exponents of non-polynomial bases)."""
+    (e.g. powers with rational exponents of non-polynomial bases). A positive rational
+    power b^(p/q) vanishes where b does: its factors are those of b."""
+    if src.is_Pow and src.exp.is_Rational and src.exp > 0 and not src.exp.is_Integer:
+        return _factors(src.base)
     try:
         _, factors = sp.factor_list(src)
         return [fac for fac, _mult in factors]
