@@ -359,12 +359,12 @@ def test_zero(expr: sp.Expr, *, seed: int = 0) -> ZeroTest:
         if value != 0:
             nonzero_exact = True
             break
-    if not nonzero_exact and evaluated == EXACT_PROBES:
+    if not nonzero_exact:
         if sp.count_ops(R) < SYMBOLIC_LIMIT:
             if _symbolic_zero(R, alg):
                 return ZeroTest(True, "symbolic", sp.Integer(0))
             nonzero_exact = True  # the normal form overrides the evaluations
-        else:
+        elif evaluated == EXACT_PROBES:
             return ZeroTest(True, _sz_method(EXACT_PROBES, degree), sp.Integer(0))
     if nonzero_exact and alg.exact:
         point, value = _witness(expr, seed)
