@@ -79,6 +79,6 @@ def test_short_run_converges(name, horizon):
     assert s["complete"], s.get("error")
     assert s["flatness_residual_max"] <= 1e-10
     assert s["spectral_radius"] < 1
-    # the initial offsets (5 cm for the crane, 28 cm for the trailer) are reduced 25-fold or more
+    # the initial offsets (5 cm for the crane, 14 cm for the trailer) are reduced 25-fold or more
     assert max(s["tracking_error_final"]) < 2e-3
     assert s["verdict"] == "converged"
