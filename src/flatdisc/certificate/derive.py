@@ -2,35 +2,57 @@
 
 Given x' = f(x, u) and candidate flat outputs φ(x) (m of them), repeat:
 
-1. differentiate each φ_i along the current extended system ξ' = F(ξ, w) until the input
-   appears: φ_i^{(ρ_i)} = a_i(ξ) + b_i(ξ) w; the rows b_i form the decoupling matrix D(ξ);
-2. if D is invertible, stop: w = D⁻¹(v − a) makes φ_i^{(ρ_i)} = v_i;
-3. otherwise (rank q < m) change inputs w = β(ξ) w̃ with β = [C | N], N a basis of ker D
-   and C columns of the identity completing it, so that D β = [DC | 0]: the q inputs
-   w̃₁…w̃_q act on the outputs, the others do not yet. Prolong the acting ones: each
-   becomes a compensator state ζ_j with ζ_j' a new input (an integrator, as the paper does
-   with y = u₂), and go back to 1.
+1. differentiate each φ_i along the current extended system ξ' = F(ξ, w) until an input
+   appears: φ_i^{(ρ_i)} = d_i(ξ, w); the rows ∂d_i/∂w form the decoupling matrix D;
+2. if D is invertible, stop: solve d(ξ, w) = v for w (w = D⁻¹(v − a) when d = a + D w is
+   affine in w; for an input that enters through one invertible function, e.g. tan δ,
+   that function is solved for as a new unknown, δ = atan(…));
+3. otherwise (rank q < m) change inputs so that q of them act on the outputs and the others
+   do not yet, and prolong the acting ones: each becomes a compensator state ζ_j with ζ_j'
+   a new input (an integrator, as the paper does with y = u₂), and go back to 1.
+   * d affine in w (D independent of w): w = β(ξ) w̃ with β = [C | N], N a basis of ker D
+     and C identity columns completing it, so that D β = [DC | 0];
+   * D depending on w (an input enters non-affinely) but its column space spanned by q
+     columns C(ξ) of inputs w_J that enter affinely: d = a(ξ, w_rest) + C(ξ) w_J, and
+     μ = Cᵀ d (q functions of (ξ, w)) replaces w_J; μ is prolonged, so an input that enters
+     non-affinely is never integrated when it can be solved for later (the car's steering
+     angle, the trailer's).
 
-The algorithm stops with a refusal when more than n integrators would be needed or when
-the chain lengths ρ_i of an invertible D do not add up to n + r (the outputs then leave
-unobservable dynamics: they are not flat outputs). On success, Φ = (φ_i, φ_i', …,
-φ_i^{(ρ_i−1)})_i, ψ and g follow from w = D⁻¹(v − a), and the result is an ordinary
-certificate that :func:`flatdisc.certificate.verify` checks before it is returned.
+The inputs are never prolonged in advance; only when this lazy extension fails for a system
+that is not input-affine are the candidate sets of inputs prolonged first, smallest first
+(the last candidate, every input, makes the system affine). The algorithm stops with a
+refusal when more than n integrators would be needed or when the chain lengths ρ_i of an
+invertible D do not add up to n + r (the outputs then leave unobservable dynamics: they
+are not flat outputs). On success, Φ = (φ_i, φ_i', …, φ_i^{(ρ_i−1)})_i, ψ and g follow from
+solving d = v, and the result is an ordinary certificate that
+:func:`flatdisc.certificate.verify` checks before it is returned.
+
+Trigonometric functions of state angles θ are replaced during the algebra by symbols
+S_θ, C_θ with S_θ' = C_θ θ', C_θ' = −S_θ θ', and every numerator is reduced modulo
+S_θ² + C_θ² − 1 (a Gröbner basis: the reduction is a normal form, so an expression is zero
+exactly when its reduced numerator is). All expressions stay rational in (ξ, S, C, w);
+``trigsimp`` is never called, and sin/cos come back only in the result.
 """
 
 from __future__ import annotations
 
+import itertools
 import random
-from collections.abc import Sequence
+import sys
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import sympy as sp
+from sympy.polys.fields import sfield
 
 from ..errors import ConfigError, FlatnessError
 from ..model.system import Certificate, ContinuousSystem
 from .verify import VerifiedCertificate, verify
-from .zero_test import random_point, reduce
+from .zero_test import random_point
+
+Progress = Callable[[str], None]
 
 
 @dataclass(frozen=True)
@@ -42,6 +64,27 @@ class Derivation:
     prolongations: int
     decoupling_matrix: sp.Matrix
     steps: tuple[str, ...]
+
+
+class StderrProgress:
+    """Progress lines ``derive [12.3 s] message`` on stderr, once ``delay`` seconds have passed
+    (a derivation that finishes quickly prints nothing)."""
+
+    def __init__(self, label: str = "derive", *, delay: float = 2.0, stream=None) -> None:
+        self.label, self.delay = label, delay
+        self.stream = stream
+        self.start = time.perf_counter()
+
+    def __call__(self, message: str) -> None:
+        elapsed = time.perf_counter() - self.start
+        if elapsed >= self.delay:
+            stream = self.stream if self.stream is not None else sys.stderr
+            stream.write(f"{self.label} [{elapsed:6.1f} s] {message}\n")
+            stream.flush()
+
+
+def _quiet(message: str) -> None:
+    """No progress output."""
 
 
 def _fresh(base: str, taken: set[str], count: int) -> list[sp.Symbol]:
@@ -58,22 +101,224 @@ def _fresh(base: str, taken: set[str], count: int) -> list[sp.Symbol]:
     return [sp.Symbol(n, real=True) for n in names]
 
 
-def _generic_rank(M: sp.Matrix, symbols: Sequence[sp.Symbol], rng: random.Random) -> int:
-    """Rank of M at random points (the largest of three): its generic rank."""
-    best = 0
-    for _ in range(3):
-        pt = random_point(symbols, rng)
+_TRIG = (sp.sin, sp.cos, sp.tan, sp.cot, sp.sec, sp.csc)
+# a function h through which one input enters, and its inverse: h(w) = T ⇔ w = inverse(T)
+_INVERSES: dict[type, Callable[[sp.Expr], sp.Expr]] = {
+    sp.tan: sp.atan,
+    sp.sin: sp.asin,
+    sp.cos: sp.acos,
+    sp.exp: sp.log,
+    sp.sinh: sp.asinh,
+    sp.tanh: sp.atanh,
+    sp.atan: sp.tan,
+}
+
+
+class _Algebra:
+    """Rational algebra in the states with sin θ, cos θ of state angles as symbols S, C.
+
+    An expression is handled as a rational function of the states, the inputs, the
+    parameters and the pairs (S_θ, C_θ), with S_θ² + C_θ² = 1 applied to numerators and
+    denominators; sin and cos of integer combinations of angles are expanded into the pairs.
+    """
+
+    def __init__(self, taken: set[str]) -> None:
+        self.taken = taken
+        self.pairs: dict[sp.Symbol, tuple[sp.Symbol, sp.Symbol]] = {}
+
+    def register(self, exprs: Sequence[sp.Expr], states: Sequence[sp.Symbol]) -> None:
+        """Make a pair (S_θ, C_θ) for each state θ that appears in a trig function's argument."""
+        st = set(states)
+        for e in exprs:
+            for a in e.atoms(*_TRIG):
+                for theta in sorted(a.args[0].free_symbols & st, key=str):
+                    if theta not in self.pairs:
+                        s, c = _fresh(f"S_{theta}_", self.taken, 2)
+                        self.pairs[theta] = (s, c)
+
+    def _linear(self, arg: sp.Expr) -> bool:
+        """arg = Σ k_i θ_i + const with integer k_i over registered angles."""
+        if not arg.free_symbols or not arg.free_symbols <= set(self.pairs):
+            return False
         try:
-            Mn = np.array(M.subs(pt).evalf(), dtype=float)
-        except TypeError:
-            continue
-        if np.isfinite(Mn).all():
+            p = sp.Poly(arg, *sorted(arg.free_symbols, key=str))
+        except sp.PolynomialError:
+            return False
+        return p.total_degree() <= 1 and all(c.is_integer for mon, c in p.terms() if sum(mon) == 1)
+
+    def to_alg(self, expr: sp.Expr) -> sp.Expr:
+        """expr with sin/cos/tan/… of angle combinations written in the pairs (S, C)."""
+        if not self.pairs:
+            return expr
+        repl = {}
+        for a in expr.atoms(*_TRIG):
+            arg = a.args[0]
+            if not self._linear(arg):
+                continue
+            s = sp.expand_trig(sp.sin(arg))
+            c = sp.expand_trig(sp.cos(arg))
+            back = {sp.sin(t): p[0] for t, p in self.pairs.items()}
+            back.update({sp.cos(t): p[1] for t, p in self.pairs.items()})
+            s, c = s.xreplace(back), c.xreplace(back)
+            repl[a] = {sp.sin: s, sp.cos: c, sp.tan: s / c, sp.cot: c / s, sp.sec: 1 / c, sp.csc: 1 / s}[a.func]
+        return expr.xreplace(repl) if repl else expr
+
+    def back(self, expr: sp.Expr) -> sp.Expr:
+        """sin θ, cos θ in place of the pairs."""
+        if not self.pairs:
+            return expr
+        repl = {}
+        for t, (s, c) in self.pairs.items():
+            repl[s], repl[c] = sp.sin(t), sp.cos(t)
+        return expr.xreplace(repl)
+
+    def _mod(self, p: sp.Expr) -> sp.Expr:
+        """p reduced modulo S² + C² − 1 for every pair: of degree ≤ 1 in each S."""
+        for s, c in self.pairs.values():
+            if not p.has(s):
+                continue
+            poly = sp.Poly(p, s)
+            out = sp.Integer(0)
+            for (k,), a in poly.terms():
+                out += a.as_expr() * s ** (k % 2) * (1 - c**2) ** (k // 2)
+            p = sp.expand(out)
+        return p
+
+    def reduce(self, expr: sp.Expr) -> sp.Expr:
+        """A rational normal form; zero exactly when expr vanishes modulo S² + C² = 1."""
+        pairsyms = [x for p in self.pairs.values() for x in p]
+        if not pairsyms or not expr.has(*pairsyms):
+            return sp.cancel(sp.together(expr))
+        # functions of the pairs (atan(…) in a feedback): reduce inside, keep opaque outside
+        masks = {}
+        for a in expr.atoms(sp.Function, sp.Pow):
+            if isinstance(a, sp.Pow) and a.exp.is_Integer:
+                continue
+            if a.has(*pairsyms):
+                masks[a] = sp.Dummy("f")
+        if masks:
+            out = self.reduce(expr.xreplace(masks))
+            return out.xreplace({d: a.func(*[self.reduce(x) for x in a.args]) for a, d in masks.items()})
+        fast = self._reduce_field(expr)
+        if fast is not None:
+            return fast
+        out = sp.cancel(sp.together(expr))
+        if not out.has(*pairsyms):
+            return out
+        num, den = sp.fraction(out)
+        num = self._mod(sp.expand(num))
+        if num == 0:
+            return sp.Integer(0)
+        den = self._mod(sp.expand(den))
+        num, den = sp.fraction(sp.cancel(num / den))
+        # S² = 1 − C² hides common factors S² from cancel: divide them out
+        for s, c in self.pairs.values():
+            s2 = 1 - c**2
+            while den.has(c) and num.has(c):
+                qd, rd = sp.div(den, s2, c)
+                if rd != 0:
+                    break
+                qn, rn = sp.div(num, s2, c)
+                if rn == 0:
+                    num, den = qn, qd
+                    continue
+                a, b = sp.div(num, s, s)
+                if b == 0:  # num = S·a: S a / (S² qd) = a / (S qd)
+                    num, den = a, sp.expand(s * qd)
+                break
+        return sp.cancel(num / den)
+
+    def _reduce_field(self, expr: sp.Expr) -> sp.Expr | None:
+        """reduce() in SymPy's sparse rational function field over QQ (much faster than on
+        expression trees); None when expr is not a rational function over QQ."""
+        syms = expr.free_symbols
+        order = []
+        for s, c in self.pairs.values():
+            order += [s, c]
+        gens = [x for x in order if x in syms] + sorted(syms - set(order), key=str)
+        try:
+            K, f = sfield(expr, *gens)
+        except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
+            return None
+        if K.domain not in (sp.QQ, sp.ZZ):
+            return None
+        R = f.numer.ring
+        ideal = [R(s**2 + c**2 - 1) for s, c in self.pairs.values() if s in gens and c in gens]
+        num = f.numer.rem(ideal) if ideal else f.numer
+        if not num:
+            return sp.Integer(0)
+        den = f.denom.rem(ideal) if ideal else f.denom
+        g = num.gcd(den)
+        num, den = num.exquo(g), den.exquo(g)
+        for s, c in self.pairs.values():
+            if s not in gens or c not in gens:
+                continue
+            s2, S = R(1 - c**2), R(s)
+            while True:
+                (qd,), rd = den.div([s2])
+                if rd or qd == 0:
+                    break
+                (qn,), rn = num.div([s2])
+                if not rn:
+                    num, den = qn, qd
+                    continue
+                (a,), b = num.div([S])
+                if not b:  # num = S·a: S a / (S² qd) = a / (S qd)
+                    num, den = a, S * qd
+                break
+        if den.LC < 0:
+            num, den = -num, -den
+        return num.as_expr() / den.as_expr()
+
+    def lie(self, expr: sp.Expr, field: dict[sp.Symbol, sp.Expr]) -> sp.Expr:
+        """d/dt expr along ξ' = field, with S_θ' = C_θ θ', C_θ' = −S_θ θ'."""
+        total = sp.Integer(0)
+        for s, f in field.items():
+            if expr.has(s):
+                total += sp.diff(expr, s) * f
+        for t, (s, c) in self.pairs.items():
+            if t in field and (expr.has(s) or expr.has(c)):
+                total += (sp.diff(expr, s) * c - sp.diff(expr, c) * s) * field[t]
+        return self.reduce(total)
+
+    def point(self, symbols: Sequence[sp.Symbol], rng: random.Random) -> dict[sp.Symbol, sp.Expr]:
+        """A random point with S_θ = sin θ, C_θ = cos θ consistent with θ."""
+        pairsyms = {x for p in self.pairs.values() for x in p}
+        base = [s for s in symbols if s not in pairsyms]
+        needed = set(base) | {t for t, p in self.pairs.items() if set(p) & set(symbols)}
+        pt = random_point(sorted(needed, key=str), rng)
+        for t, (s, c) in self.pairs.items():
+            if t in pt:
+                pt[s], pt[c] = sp.sin(pt[t]), sp.cos(pt[t])
+        return pt
+
+    def rank(self, M: sp.Matrix, rng: random.Random) -> int:
+        """Generic rank of M: the largest rank at three random points."""
+        best = 0
+        syms = sorted(M.free_symbols, key=str)
+        for _ in range(3):
+            pt = self.point(syms, rng)
+            try:
+                Mn = np.array(M.xreplace(pt).evalf(30), dtype=complex)
+            except (TypeError, ValueError):
+                continue
+            if not np.isfinite(Mn).all() or np.abs(Mn.imag).max(initial=0.0) > 1e-9 * max(1.0, np.abs(Mn).max()):
+                continue
+            Mn = Mn.real
             best = max(best, int(np.linalg.matrix_rank(Mn, tol=1e-9 * max(1.0, np.abs(Mn).max()))))
-    return best
+        return best
 
 
-def _lie(expr: sp.Expr, states: Sequence[sp.Symbol], F: Sequence[sp.Expr]) -> sp.Expr:
-    return reduce(sum((sp.diff(expr, s) * f for s, f in zip(states, F, strict=True)), sp.Integer(0)))
+def _is_affine(F: Sequence[sp.Expr], w: Sequence[sp.Symbol]) -> bool:
+    return all(sp.diff(f, a, b) == 0 for f in F for a in w for b in w if f.has(a) and f.has(b))
+
+
+def _short(e: sp.Expr, limit: int = 160) -> str:
+    text = sp.sstr(e)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+_CACHE: dict[tuple, Derivation] = {}
 
 
 def derive(
@@ -83,9 +328,14 @@ def derive(
     seed: int = 0,
     compensator_name: str = "y",
     input_name: str = "v",
+    progress: Progress | None = None,
 ) -> Derivation:
-    """Compensator, feedback and coordinates from the flat outputs (see the module docstring)."""
-    n, m = system.n, system.m
+    """Compensator, feedback and coordinates from the flat outputs (see the module docstring).
+
+    ``progress`` receives one line per stage (differentiation, decoupling matrix, solve,
+    verification); :class:`StderrProgress` prints them on stderr.
+    """
+    m = system.m
     phi = [sp.sympify(e) for e in flat_outputs]  # safe: SymPy expressions built by the parser
     if len(phi) != m:
         raise ConfigError(f"{system.name}: {len(phi)} flat outputs for {m} inputs; flatness needs exactly m = {m}")
@@ -99,65 +349,126 @@ def derive(
         bad = e.free_symbols - set(system.states) - params
         if bad:
             raise ConfigError(f"{system.name}: flat output {i + 1} uses undeclared {', '.join(map(str, bad))}")
+    key = (
+        system.states,
+        system.inputs,
+        tuple(system.dynamics),
+        tuple(sorted(system.parameters, key=str)),
+        tuple(phi),
+        seed,
+        compensator_name,
+        input_name,
+    )
+    if key in _CACHE:
+        return _CACHE[key]
+    say = progress or _quiet
+    if _is_affine(system.dynamics, system.inputs):
+        result = _extend(system, phi, (), seed, compensator_name, input_name, say)
+    else:
+        # lazy extension first; then prolong candidate input sets in advance, smallest first
+        candidates: list[tuple[int, ...] | None] = [None]
+        if m <= 3:
+            candidates += [c for k in range(1, m + 1) for c in itertools.combinations(range(m), k)]
+        else:
+            candidates.append(tuple(range(m)))
+        errors: list[str] = []
+        for cand in candidates:
+            try:
+                result = _extend(system, phi, cand, seed, compensator_name, input_name, say)
+                break
+            except FlatnessError as exc:
+                errors.append(str(exc))
+                what = (
+                    "lazy extension" if cand is None else "prolonging " + ", ".join(str(system.inputs[j]) for j in cand)
+                )
+                say(f"{what} failed; trying the next candidate")
+        else:
+            raise FlatnessError(errors[-1])
+    _CACHE[key] = result
+    return result
+
+
+def _extend(
+    system: ContinuousSystem,
+    phi: list[sp.Expr],
+    initial: tuple[int, ...] | None,
+    seed: int,
+    compensator_name: str,
+    input_name: str,
+    say: Progress,
+) -> Derivation:
+    """One run of the dynamic-extension loop; ``initial``: inputs prolonged before it starts."""
+    n, m = system.n, system.m
     rng = random.Random(seed)
     taken = {str(s) for s in (*system.states, *system.inputs, *system.parameters)}
+    alg = _Algebra(taken)
     states = list(system.states)
+    alg.register([*system.dynamics, *phi], states)
     comp: list[sp.Symbol] = []
-    F = list(system.dynamics)
+    F = [alg.reduce(alg.to_alg(f)) for f in system.dynamics]
     w = list(system.inputs)
-    u_of = list(system.inputs)  # the original inputs as expressions of (ξ, w)
+    u_of: list[sp.Expr] = list(system.inputs)  # the original inputs as expressions of (ξ, w)
     steps: list[str] = []
     # readable meaning of each internal input symbol, in u and derivatives of compensator states
     label: dict[sp.Symbol, sp.Expr] = {ui: ui for ui in system.inputs}
-
     system_names = {str(s) for s in (*system.states, *system.inputs, *system.parameters)}
+    phi_alg = [alg.reduce(alg.to_alg(p)) for p in phi]
 
     def shown(M: sp.Matrix) -> list:
-        """M with the internal compensator names replaced by the final ones, for messages."""
+        """M with the internal names replaced by the final ones, for messages."""
         final = _fresh(compensator_name, set(system_names), len(comp)) if comp else []
+        M = M.applyfunc(alg.back)
         return M.subs(dict(zip(comp, final, strict=True)), simultaneous=True).tolist()
 
     def prolong(indices: list[int], why: str) -> None:
         """Turn inputs w_j (j in indices) into compensator states with new inputs."""
         nonlocal F, w, u_of
-        # internal names, renamed y / y1 … yr at the end
         new_states = _fresh("zeta_", taken, len(indices) + 1)[-len(indices) :]
         new_inputs = _fresh("w_", taken, len(indices))
         subs = {w[j]: s for j, s in zip(indices, new_states, strict=True)}
         F = [f.subs(subs) for f in F] + list(new_inputs)
-        for s_new, w_new in zip(new_states, new_inputs, strict=True):
-            label[w_new] = sp.Symbol(f"{s_new}'")
         u_of = [e.subs(subs) for e in u_of]
         states.extend(new_states)
+        # a prolonged input inside a trig function becomes an angle of the algebra
+        alg.register(F, states)
+        F = [alg.reduce(alg.to_alg(f)) for f in F]
+        u_of = [alg.to_alg(e) for e in u_of]
+        for s_new, w_new in zip(new_states, new_inputs, strict=True):
+            label[w_new] = sp.Symbol(f"{s_new}'")
         comp.extend(new_states)
         w = list(new_inputs) + [w[j] for j in range(len(w)) if j not in indices]
         steps.append(f"new compensator state(s) {', '.join(map(str, new_states))} {why}")
+        say(f"prolonged: {len(comp)} compensator state(s)")
 
-    # a system not affine in u is first made affine by prolonging every input
-    if any(reduce(sp.diff(f, a, b)) != 0 for f in F for a in w for b in w):
-        prolong(list(range(m)), "the system is not affine in u")
+    if initial:
+        prolong(list(initial), "prolonged in advance: " + ", ".join(str(system.inputs[j]) for j in initial))
+        if len(comp) > n:
+            raise FlatnessError(f"{system.name}: more than n = {n} compensator states")
 
     while True:
-        rows, drift, rho = [], [], []
-        for i, p in enumerate(phi):
+        field = dict(zip(states, F, strict=True))
+        rows, ds, rho = [], [], []
+        for i, p in enumerate(phi_alg):
             expr = p
             for k in range(1, len(states) + 2):
-                d = _lie(expr, states, F)
-                b = [reduce(sp.diff(d, wj)) for wj in w]
+                d = alg.lie(expr, field)
+                say(f"flat output {i + 1}: derivative {k} ({sp.count_ops(d)} operations)")
+                b = [alg.reduce(sp.diff(d, wj)) if d.has(wj) else sp.Integer(0) for wj in w]
                 if any(bj != 0 for bj in b):
                     rows.append(b)
-                    drift.append(reduce(d.subs({wj: 0 for wj in w})))
+                    ds.append(d)
                     rho.append(k)
                     break
                 expr = d
             else:
                 raise FlatnessError(
-                    f"{system.name}: no input ever appears in the derivatives of flat output {i + 1} ({p}); "
+                    f"{system.name}: no input ever appears in the derivatives of flat output {i + 1} ({phi[i]}); "
                     "it is not a flat output"
                 )
         D = sp.Matrix(rows)
-        syms = sorted(D.free_symbols, key=str)
-        q = _generic_rank(D, syms, rng)
+        q = alg.rank(D, rng)
+        affine = not (D.free_symbols & set(w))
+        say(f"decoupling matrix of rank {q} (of {m}), chains {tuple(rho)}")
         if q == m:
             break
         if len(comp) + q > n:
@@ -165,31 +476,44 @@ def derive(
                 f"{system.name}: the decoupling matrix {shown(D)} has rank {q} < {m} after {len(comp)} "
                 f"prolongations; more than n = {n} would be needed: ({', '.join(map(str, phi))}) are not flat outputs"
             )
-        kernel = [sp.Matrix([reduce(e) for e in k]) for k in D.nullspace(simplify=reduce)]
-        if len(kernel) != m - q:
-            raise FlatnessError(f"{system.name}: cannot compress the decoupling matrix {shown(D)} (rank {q})")
-        # complete the kernel with identity columns to an invertible β
-        chosen: list[int] = []
-        for j in range(m):
-            cols = [sp.eye(m)[:, c] for c in [*chosen, j]] + kernel
-            if len(cols) > m:
-                break
-            trial = sp.Matrix.hstack(*cols)
-            if _generic_rank(trial, sorted(trial.free_symbols, key=str), rng) == len(chosen) + 1 + len(kernel):
-                chosen.append(j)
-            if len(chosen) == q:
-                break
-        beta = sp.Matrix.hstack(*[sp.eye(m)[:, c] for c in chosen], *kernel)
-        w_tilde = _fresh("wt_", taken, m)
-        acting = [reduce(e.subs(label)) for e in (beta.inv() * sp.Matrix(w))[:q]]
-        label.update(zip(w_tilde, [reduce(e.subs(label)) for e in beta.inv() * sp.Matrix(w)], strict=True))
-        repl = dict(zip(w, list(beta * sp.Matrix(w_tilde)), strict=True))
-        F = [reduce(f.subs(repl, simultaneous=True)) for f in F]
-        u_of = [reduce(e.subs(repl, simultaneous=True)) for e in u_of]
-        w = list(w_tilde)
-        desc = ", ".join(sp.sstr(e) for e in acting)
-        steps.append(f"decoupling matrix {D.tolist()} has rank {q} < {m}: prolong the acting input(s) {desc}")
-        prolong(list(range(q)), f"= {desc}")
+        if affine:
+            beta, acting_desc = _compress_affine(alg, D, q, m, w, rng, label, system.name, shown)
+            steps.append(f"decoupling matrix {shown(D)} has rank {q} < {m}: prolong the acting input(s) {acting_desc}")
+            w_tilde = _fresh("wt_", taken, m)
+            repl = dict(zip(w, list(beta * sp.Matrix(w_tilde)), strict=True))
+            F = [alg.reduce(f.subs(repl, simultaneous=True)) for f in F]
+            u_of = [alg.reduce(e.subs(repl, simultaneous=True)) for e in u_of]
+            w = list(w_tilde)
+            prolong(list(range(q)), f"= {acting_desc}")
+            continue
+        # D depends on w: an input enters non-affinely
+        J = _affine_columns(alg, D, q, w, rng)
+        if J is None:
+            nonaff = [j for j in range(len(w)) if any(D[i, j].has(*w) for i in range(D.rows))]
+            desc = ", ".join(sp.sstr(alg.back(label.get(w[j], w[j]))) for j in nonaff)
+            steps.append(f"decoupling matrix of rank {q} < {m} depends on the inputs: prolong {desc}")
+            prolong(nonaff, f"= {desc}")
+            continue
+        C = sp.Matrix.hstack(*[_primitive(alg, D[:, j]) for j in J])
+        mu = _fresh("mu_", taken, q)
+        dvec = sp.Matrix(ds)
+        wJ = sp.Matrix([w[j] for j in J])
+        rest = (dvec - D[:, J] * wJ).applyfunc(alg.reduce)  # free of w_J: d = rest + D_J w_J
+        G = (C.T * D[:, J]).applyfunc(alg.reduce)
+        sol = _linsolve(alg, G, sp.Matrix(mu) - (C.T * rest).applyfunc(alg.reduce))
+        repl = {w[j]: alg.reduce(e) for j, e in zip(J, sol, strict=True)}
+        F = [alg.reduce(f.subs(repl, simultaneous=True)) for f in F]
+        u_of = [alg.reduce(e.subs(repl, simultaneous=True)) for e in u_of]
+        for k in range(q):
+            label[mu[k]] = sp.Symbol(f"mu{k + 1}")
+        others = [w[j] for j in range(len(w)) if j not in J]
+        w = list(mu) + others
+        desc = ", ".join(f"mu{k + 1} = {_short(alg.back(e))}" for k, e in enumerate(C.T * dvec))
+        steps.append(
+            f"decoupling matrix of rank {q} < {m} depends on the inputs; its columns are spanned by those of "
+            f"{', '.join(str(label.get(wj, wj)) for wj in wJ)}: new input(s) {desc}"
+        )
+        prolong(list(range(q)), "= " + ", ".join(f"mu{k + 1}" for k in range(q)))
 
     r = len(comp)
     if sum(rho) != n + r:
@@ -199,28 +523,170 @@ def derive(
             "(they leave unobservable dynamics)"
         )
     v = _fresh(input_name, taken, m)
-    a = sp.Matrix(drift)
-    w_of_v = D.LUsolve(sp.Matrix(v) - a)
-    w_sub = {wj: reduce(e) for wj, e in zip(w, w_of_v, strict=True)}
-    psi = tuple(reduce(e.subs(w_sub, simultaneous=True)) for e in u_of)
-    g = tuple(reduce(F[n + j].subs(w_sub, simultaneous=True)) for j in range(r))
+    say("solving for the inputs")
+    w_sub = _solve(alg, ds, D, w, v, system.name)
+    psi = [alg.reduce(e.subs(w_sub, simultaneous=True)) for e in u_of]
+    g = [alg.reduce(F[n + j].subs(w_sub, simultaneous=True)) for j in range(r)]
     coords: list[sp.Expr] = []
-    for p, k in zip(phi, rho, strict=True):
+    field = dict(zip(states, F, strict=True))
+    for p, k in zip(phi_alg, rho, strict=True):
         expr = p
         for _ in range(k):
             coords.append(expr)
-            expr = _lie(expr, states, F)
-    # readable names for the compensator states: y for one, y1 … yr for several
+            expr = alg.lie(expr, field)
+    # back to sin/cos, readable names: y for one compensator state, y1 … yr for several
     base = {str(s) for s in (*system.states, *system.inputs, *system.parameters, *v)}
     names = _fresh(compensator_name, base, r) if r else []
     rename = dict(zip(comp, names, strict=True))
-    g = tuple(e.subs(rename, simultaneous=True) for e in g)
-    psi = tuple(e.subs(rename, simultaneous=True) for e in psi)
-    coords = [e.subs(rename, simultaneous=True) for e in coords]
-    D = D.subs(rename, simultaneous=True)
+
+    def final(e: sp.Expr) -> sp.Expr:
+        return alg.back(e).subs(rename, simultaneous=True)
+
+    g_f = tuple(final(e) for e in g)
+    psi_f = tuple(final(e) for e in psi)
+    coords_f = [final(e) for e in coords]
+    D = D.applyfunc(final)
     for old_s, new_s in sorted(rename.items(), key=lambda kv: -len(str(kv[0]))):
         steps = [t.replace(str(old_s), str(new_s)) for t in steps]
-    cert = Certificate(tuple(names), tuple(v), g, psi, tuple(coords))
+    cert = Certificate(tuple(names), tuple(v), g_f, psi_f, tuple(coords_f))
+    say(f"verifying the certificate (chains {tuple(rho)}, {r} compensator state(s))")
     vc = verify(system, cert, seed=seed)
+    say("verified")
     steps.append(f"decoupling matrix {D.tolist()} invertible; chains {tuple(rho)}")
     return Derivation(vc, tuple(rho), r, D, tuple(steps))
+
+
+def _compress_affine(
+    alg: _Algebra, D: sp.Matrix, q: int, m: int, w, rng: random.Random, label, name: str, shown
+) -> tuple[sp.Matrix, str]:
+    """The input change w = β(ξ) w̃ for an affine d = a + D w of rank q < m: β = [C | N] with N a
+    basis of ker D, so that only w̃₁…w̃_q act; (β, a description of the acting inputs)."""
+    R, P = _pivots(alg, D, q, rng)
+    if R is None:
+        raise FlatnessError(f"{name}: cannot compress the decoupling matrix {shown(D)} (rank {q})")
+    # kernel vectors k_f = e_f − Σ_P (D_RP⁻¹ D_Rf)_p e_p for the free columns f
+    DRP = D.extract(R, P)
+    kernel = []
+    for f in (j for j in range(m) if j not in P):
+        sol = DRP.LUsolve(D.extract(R, [f]))
+        k = sp.zeros(m, 1)
+        k[f] = 1
+        for p_idx, val in zip(P, sol, strict=True):
+            k[p_idx] = alg.reduce(-val)
+        kernel.append(k)
+    # [e_P | kernel] is invertible (its free rows are the identity)
+    beta = sp.Matrix.hstack(*[sp.eye(m)[:, c] for c in P], *kernel)
+    binv = beta.inv().applyfunc(alg.reduce)
+    acting = [alg.reduce(e.subs(label)) for e in (binv * sp.Matrix(w))[:q]]
+    return beta, ", ".join(sp.sstr(alg.back(e)) for e in acting)
+
+
+def _pivots(alg: _Algebra, D: sp.Matrix, q: int, rng: random.Random) -> tuple[list[int] | None, list[int]]:
+    """q rows R and q columns P of D with D[R, P] generically invertible (greedy, at a random point)."""
+    for _ in range(3):
+        pt = alg.point(sorted(D.free_symbols, key=str), rng)
+        try:
+            Dn = np.array(D.xreplace(pt).evalf(30), dtype=complex).real
+        except (TypeError, ValueError):
+            continue
+        if not np.isfinite(Dn).all():
+            continue
+        tol = 1e-9 * max(1.0, np.abs(Dn).max())
+        rows: list[int] = []
+        for i in range(Dn.shape[0]):
+            if np.linalg.matrix_rank(Dn[[*rows, i], :], tol=tol) == len(rows) + 1:
+                rows.append(i)
+            if len(rows) == q:
+                break
+        cols: list[int] = []
+        for j in range(Dn.shape[1]):
+            if np.linalg.matrix_rank(Dn[np.ix_(rows, [*cols, j])], tol=tol) == len(cols) + 1:
+                cols.append(j)
+            if len(cols) == q:
+                break
+        if len(rows) == q and len(cols) == q:
+            return rows, cols
+    return None, []
+
+
+def _primitive(alg: _Algebra, col: sp.Matrix) -> sp.Matrix:
+    """col divided by the gcd of its entries (fewer spurious factors in what follows)."""
+    entries = [alg.reduce(e) for e in col]
+    nz = [e for e in entries if e != 0]
+    if not nz:
+        return col
+    try:
+        g = sp.gcd_list([sp.numer(e) for e in nz])
+    except (sp.PolynomialError, sp.GeneratorsNeeded):
+        return sp.Matrix(entries)
+    if g == 0:
+        return sp.Matrix(entries)
+    return sp.Matrix([alg.reduce(e / g) for e in entries])
+
+
+def _affine_columns(alg: _Algebra, D: sp.Matrix, q: int, w, rng) -> list[int] | None:
+    """q columns of D free of w that span its column space, or None."""
+    free = [j for j in range(D.cols) if not D[:, j].has(*w) and any(e != 0 for e in D[:, j])]
+    for J in itertools.combinations(free, q):
+        CJ = D[:, list(J)]
+        if alg.rank(CJ, rng) == q and alg.rank(sp.Matrix.hstack(CJ, D), rng) == q:
+            return list(J)
+    return None
+
+
+def _solve(alg: _Algebra, ds, D: sp.Matrix, w, v, name: str) -> dict[sp.Symbol, sp.Expr]:
+    """w(ξ, v) with d(ξ, w) = v: linear when d is affine in w; an input that enters through one
+    invertible function h (tan, sin, exp, …) is solved for through T = h(w_j)."""
+    dvec = sp.Matrix(ds)
+    unknowns: list[sp.Symbol] = []
+    inverse: dict[sp.Symbol, tuple[sp.Symbol, sp.Expr]] = {}
+    for j, wj in enumerate(w):
+        if not any(D[i, j].has(*w) for i in range(D.rows)) and not _second(dvec, wj, w):
+            unknowns.append(wj)
+            continue
+        apps = {a for a in dvec.atoms(sp.Function) if a.has(wj)}
+        heads = {a for a in apps if a.args == (wj,)}
+        if len(heads) != 1 or type(next(iter(heads))) not in _INVERSES:
+            raise FlatnessError(
+                f"{name}: the input {wj} enters the highest derivatives of the flat outputs non-affinely "
+                f"(through {', '.join(sorted(map(str, apps))) or 'powers'}); cannot solve for it"
+            )
+        (h,) = heads
+        T = sp.Dummy(f"T_{wj}", real=True)
+        dvec = dvec.xreplace({h: T})
+        if dvec.has(wj):
+            raise FlatnessError(f"{name}: the input {wj} enters through {h} and otherwise; cannot solve for it")
+        inverse[wj] = (T, _INVERSES[type(h)](T))
+        unknowns.append(T)
+    dvec = dvec.applyfunc(alg.reduce)
+    M = dvec.jacobian(unknowns).applyfunc(alg.reduce)
+    if M.has(*unknowns):
+        raise FlatnessError(f"{name}: the highest derivatives of the flat outputs cannot be solved for the inputs")
+    a = (dvec - M * sp.Matrix(unknowns)).applyfunc(alg.reduce)
+    values = dict(zip(unknowns, _linsolve(alg, M, sp.Matrix(v) - a), strict=True))
+    out: dict[sp.Symbol, sp.Expr] = {}
+    for wj in w:
+        if wj in inverse:
+            T, inv = inverse[wj]
+            out[wj] = inv.xreplace({T: values[T]})
+        else:
+            out[wj] = values[wj]
+    return out
+
+
+def _linsolve(alg: _Algebra, M: sp.Matrix, rhs: sp.Matrix) -> list[sp.Expr]:
+    """M⁻¹ rhs by Cramer's rule, det M and every numerator reduced separately (no nested fractions)."""
+    M = M.applyfunc(alg.reduce)
+    det = alg.reduce(M.det(method="berkowitz"))
+    if det == 0:
+        raise FlatnessError("the decoupling matrix is singular")
+    adj = M.adjugate(method="berkowitz").applyfunc(alg.reduce)
+    return [
+        alg.reduce(alg.reduce(sum((adj[i, k] * rhs[k] for k in range(M.rows)), sp.Integer(0))) / det)
+        for i in range(M.rows)
+    ]
+
+
+def _second(dvec: sp.Matrix, wj: sp.Symbol, w) -> bool:
+    """Does any entry of dvec depend non-affinely on wj?"""
+    return any(sp.diff(e, wj).has(*w) for e in dvec if e.has(wj))
