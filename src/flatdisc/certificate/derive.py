@@ -228,20 +228,27 @@ class _Algebra:
                 break
         return sp.cancel(num / den)
 
+    def _gens(self, syms: set[sp.Symbol]) -> list[sp.Symbol]:
+        """Generators in the order S₁, C₁, S₂, C₂, …, then the rest: the leading monomial of
+        S² + C² − 1 in lex order is S², so the division below is the reduction modulo it."""
+        order = [x for p in self.pairs.values() for x in p]
+        return [x for x in order if x in syms] + sorted(syms - set(order), key=str)
+
     def _reduce_field(self, expr: sp.Expr) -> sp.Expr | None:
         """reduce() in SymPy's sparse rational function field over QQ (much faster than on
         expression trees); None when expr is not a rational function over QQ."""
-        syms = expr.free_symbols
-        order = []
-        for s, c in self.pairs.values():
-            order += [s, c]
-        gens = [x for x in order if x in syms] + sorted(syms - set(order), key=str)
+        gens = self._gens(expr.free_symbols)
         try:
             K, f = sfield(expr, *gens)
         except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
             return None
         if K.domain not in (sp.QQ, sp.ZZ):
             return None
+        return self._normal(f, gens)
+
+    def _normal(self, f, gens: list[sp.Symbol]) -> sp.Expr:
+        """The normal form of a field element: numerator and denominator reduced modulo the
+        ideal, common factors (S² = 1 − C² included) cancelled."""
         R = f.numer.ring
         ideal = [R(s**2 + c**2 - 1) for s, c in self.pairs.values() if s in gens and c in gens]
         num = f.numer.rem(ideal) if ideal else f.numer
@@ -270,8 +277,53 @@ class _Algebra:
             num, den = -num, -den
         return num.as_expr() / den.as_expr()
 
+    def _lie_field(self, expr: sp.Expr, field: dict[sp.Symbol, sp.Expr]) -> sp.Expr | None:
+        """lie() computed in the sparse rational function field; None where it does not apply
+        (coefficients outside QQ, or a non-rational function of a state)."""
+        states = set(field)
+        pairsyms = {x: t for t, p in self.pairs.items() for x in p}
+        used = [x for x in expr.free_symbols if x in states or x in pairsyms]
+        need = {x for x in used if x in states} | {pairsyms[x] for x in used if x in pairsyms}
+        need &= states
+        exprs = [expr] + [field[x] for x in sorted(need, key=str)]
+        masks: dict[sp.Expr, sp.Dummy] = {}
+        for e in exprs:
+            for a in e.atoms(sp.Function, sp.Pow):
+                if isinstance(a, sp.Pow) and a.exp.is_Integer:
+                    continue
+                if a.free_symbols & (states | set(pairsyms)):
+                    return None
+                masks.setdefault(a, sp.Dummy("a"))
+        exprs = [e.xreplace(masks) for e in exprs]
+        syms = set().union(*(e.free_symbols for e in exprs))
+        syms |= {x for t in need if t in self.pairs for x in self.pairs[t]}
+        gens = self._gens(syms)
+        try:
+            K, elems = sfield(exprs, *gens)
+        except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
+            return None
+        if K.domain not in (sp.QQ, sp.ZZ):
+            return None
+        index = {g: K.gens[i] for i, g in enumerate(gens)}
+        e = elems[0]
+        rate = dict(zip(sorted(need, key=str), elems[1:], strict=True))
+        total = K.zero
+        for x, fx in rate.items():
+            if x in index:
+                total += e.diff(index[x]) * fx
+            if x in self.pairs:
+                s, c = self.pairs[x]
+                ds = e.diff(index[s]) if s in index else K.zero
+                dc = e.diff(index[c]) if c in index else K.zero
+                total += (ds * (index[c] if c in index else K(c)) - dc * (index[s] if s in index else K(s))) * fx
+        out = self._normal(total, gens)
+        return out.xreplace({d: a for a, d in masks.items()}) if masks else out
+
     def lie(self, expr: sp.Expr, field: dict[sp.Symbol, sp.Expr]) -> sp.Expr:
         """d/dt expr along ξ' = field, with S_θ' = C_θ θ', C_θ' = −S_θ θ'."""
+        fast = self._lie_field(expr, field)
+        if fast is not None:
+            return fast
         total = sp.Integer(0)
         for s, f in field.items():
             if expr.has(s):
@@ -477,9 +529,10 @@ def _extend(
                 f"prolongations; more than n = {n} would be needed: ({', '.join(map(str, phi))}) are not flat outputs"
             )
         if affine:
-            beta, acting_desc = _compress_affine(alg, D, q, m, w, rng, label, system.name, shown)
+            beta, meaning, acting_desc = _compress_affine(alg, D, q, m, w, rng, label, system.name, shown)
             steps.append(f"decoupling matrix {shown(D)} has rank {q} < {m}: prolong the acting input(s) {acting_desc}")
             w_tilde = _fresh("wt_", taken, m)
+            label.update(zip(w_tilde, meaning, strict=True))
             repl = dict(zip(w, list(beta * sp.Matrix(w_tilde)), strict=True))
             F = [alg.reduce(f.subs(repl, simultaneous=True)) for f in F]
             u_of = [alg.reduce(e.subs(repl, simultaneous=True)) for e in u_of]
@@ -545,7 +598,10 @@ def _extend(
     g_f = tuple(final(e) for e in g)
     psi_f = tuple(final(e) for e in psi)
     coords_f = [final(e) for e in coords]
-    D = D.applyfunc(final)
+    shown_inputs = {
+        wj: label[wj] for wj in w if isinstance(label.get(wj), sp.Expr) and label[wj].free_symbols <= set(system.inputs)
+    }
+    D = D.xreplace(shown_inputs).applyfunc(final)
     for old_s, new_s in sorted(rename.items(), key=lambda kv: -len(str(kv[0]))):
         steps = [t.replace(str(old_s), str(new_s)) for t in steps]
     cert = Certificate(tuple(names), tuple(v), g_f, psi_f, tuple(coords_f))
@@ -558,9 +614,10 @@ def _extend(
 
 def _compress_affine(
     alg: _Algebra, D: sp.Matrix, q: int, m: int, w, rng: random.Random, label, name: str, shown
-) -> tuple[sp.Matrix, str]:
+) -> tuple[sp.Matrix, list[sp.Expr], str]:
     """The input change w = β(ξ) w̃ for an affine d = a + D w of rank q < m: β = [C | N] with N a
-    basis of ker D, so that only w̃₁…w̃_q act; (β, a description of the acting inputs)."""
+    basis of ker D, so that only w̃₁…w̃_q act; (β, w̃ = β⁻¹w in readable inputs, a description
+    of the acting ones)."""
     R, P = _pivots(alg, D, q, rng)
     if R is None:
         raise FlatnessError(f"{name}: cannot compress the decoupling matrix {shown(D)} (rank {q})")
@@ -577,8 +634,8 @@ def _compress_affine(
     # [e_P | kernel] is invertible (its free rows are the identity)
     beta = sp.Matrix.hstack(*[sp.eye(m)[:, c] for c in P], *kernel)
     binv = beta.inv().applyfunc(alg.reduce)
-    acting = [alg.reduce(e.subs(label)) for e in (binv * sp.Matrix(w))[:q]]
-    return beta, ", ".join(sp.sstr(alg.back(e)) for e in acting)
+    meaning = [alg.reduce(e.subs(label)) for e in binv * sp.Matrix(w)]
+    return beta, meaning, ", ".join(sp.sstr(alg.back(e)) for e in meaning[:q])
 
 
 def _pivots(alg: _Algebra, D: sp.Matrix, q: int, rng: random.Random) -> tuple[list[int] | None, list[int]]:
@@ -675,7 +732,11 @@ def _solve(alg: _Algebra, ds, D: sp.Matrix, w, v, name: str) -> dict[sp.Symbol, 
 
 
 def _linsolve(alg: _Algebra, M: sp.Matrix, rhs: sp.Matrix) -> list[sp.Expr]:
-    """M⁻¹ rhs by Cramer's rule, det M and every numerator reduced separately (no nested fractions)."""
+    """M⁻¹ rhs: Gaussian elimination in the sparse rational function field (exact, cancelled at
+    each step); by Cramer's rule on expressions where the entries are not rational over QQ."""
+    fast = _linsolve_field(alg, M, rhs)
+    if fast is not None:
+        return fast
     M = M.applyfunc(alg.reduce)
     det = alg.reduce(M.det(method="berkowitz"))
     if det == 0:
@@ -685,6 +746,37 @@ def _linsolve(alg: _Algebra, M: sp.Matrix, rhs: sp.Matrix) -> list[sp.Expr]:
         alg.reduce(alg.reduce(sum((adj[i, k] * rhs[k] for k in range(M.rows)), sp.Integer(0))) / det)
         for i in range(M.rows)
     ]
+
+
+def _linsolve_field(alg: _Algebra, M: sp.Matrix, rhs: sp.Matrix) -> list[sp.Expr] | None:
+    entries = list(M) + list(rhs)
+    masks: dict[sp.Expr, sp.Dummy] = {}
+    for e in entries:
+        for a in e.atoms(sp.Function, sp.Pow):
+            if not (isinstance(a, sp.Pow) and a.exp.is_Integer):
+                masks.setdefault(a, sp.Dummy("a"))
+    entries = [e.xreplace(masks) for e in entries]
+    gens = alg._gens(set().union(*(e.free_symbols for e in entries)))
+    try:
+        K, elems = sfield(entries, *gens)
+    except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
+        return None
+    if K.domain not in (sp.QQ, sp.ZZ):
+        return None
+    n = M.rows
+    A = [elems[i * n : (i + 1) * n] + [elems[n * n + i]] for i in range(n)]
+    ideal_zero = alg._normal  # pivots are tested modulo S² + C² = 1
+    for col in range(n):
+        piv = next((i for i in range(col, n) if ideal_zero(A[i][col], gens) != 0), None)
+        if piv is None:
+            raise FlatnessError("the decoupling matrix is singular")
+        A[col], A[piv] = A[piv], A[col]
+        for i in range(n):
+            if i != col and A[i][col]:
+                factor = A[i][col] / A[col][col]
+                A[i] = [a - factor * b for a, b in zip(A[i], A[col], strict=True)]
+    back = {d: a for a, d in masks.items()}
+    return [alg._normal(A[i][n] / A[i][i], gens).xreplace(back) for i in range(n)]
 
 
 def _second(dvec: sp.Matrix, wj: sp.Symbol, w) -> bool:

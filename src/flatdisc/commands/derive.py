@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import sympy as sp
 
-    from ..certificate.derive import derive
+    from ..certificate.derive import StderrProgress, derive
     from ..errors import ConfigError
     from ..model.config import load, read_toml
     from ..results.io import atomic_write_text
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
 
     syms = {s.name: s for s in (*system.states, *system.inputs, *system.parameters)}
     phi = [parse_expression(t, syms, where=f"{problem.source}: flat_outputs") for t in phi_source]
-    d = derive(system, phi)
+    d = derive(system, phi, progress=StderrProgress())  # cached: the load above derived it already
     vc = d.certificate
     c = vc.certificate
     linearization = {
@@ -68,7 +68,9 @@ def run(args: argparse.Namespace) -> int:
         raw["linearization"] = linearization
         sim = raw.get("simulation")
         if isinstance(sim, dict) and "initial_compensator" not in sim:
-            sim["initial_compensator"] = [0.0] * len(c.compensator_states)
+            # consistent with the initial state and the reference (filled in by the loader)
+            y0 = problem.simulation.initial_compensator if problem.simulation is not None else ()
+            sim["initial_compensator"] = [float(v) for v in y0] or [0.0] * len(c.compensator_states)
         header = (
             f"Derived by `flatdisc derive` from {Path(args.config).name}: flat outputs {', '.join(report['flat_outputs'])}\n"
             f"chains {tuple(d.chains)}, {d.prolongations} compensator state(s); certificate verified"

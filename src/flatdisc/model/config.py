@@ -303,7 +303,7 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
 
 def _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, source) -> Problem:
     """A config with ``[linearization] flat_outputs`` only: derive the certificate."""
-    from ..certificate.derive import derive
+    from ..certificate.derive import StderrProgress, derive
 
     if "flat_outputs" not in lin.data:
         raise ConfigError(f"{lin.where('coordinates')}: missing key (give a full certificate or flat_outputs)")
@@ -313,7 +313,7 @@ def _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, so
     syms = {s.name: s for s in (*x, *u, *params)}
     phi = lin.exprs("flat_outputs", syms, length=len(u))
     system = ContinuousSystem(x, u, f, params, None, name=name)
-    derivation = derive(system, phi)
+    derivation = derive(system, phi, progress=StderrProgress(f"{source}: derive"))
     cert = derivation.certificate.certificate
     names = lin.str_list("new_inputs", required=False, length=len(u))
     if names:
@@ -328,9 +328,109 @@ def _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, so
         )
     for s in (*cert.compensator_states, *cert.new_inputs):
         taken[s.name] = s
+    note = (
+        f" (the derived certificate has {len(cert.compensator_states)} compensator state(s), "
+        f"chains {derivation.chains}: n + r = {sum(derivation.chains)})"
+    )
+    _check_sizes(root, len(x), len(u), len(cert.compensator_states), note)
+    root, op = _fill_derived(root, cert, derivation.chains, x, params, op)
     system = ContinuousSystem(x, u, f, params, op, name=name)
     problem = _finish(root, system, cert, h_symbol, taken, name, source)
     return dataclasses.replace(problem, derived=True)
+
+
+def _check_sizes(root: _Reader, n: int, m: int, r: int, note: str = "") -> None:
+    """Every size that depends on n, m and the compensator dimension r, checked at once: one
+    ConfigError listing all mismatches (operating point, gain, poles, LQR weights, initial values)."""
+    data = root.data
+    bad: list[str] = []
+
+    def sec(name: str) -> Mapping[str, Any]:
+        value = data.get(name)
+        return value if isinstance(value, Mapping) else {}
+
+    def count(section: str, key: str, value: Any, expected: tuple[int, ...], what: str) -> None:
+        if isinstance(value, list) and len(value) not in expected:
+            bad.append(f"[{section}] {key} has {len(value)} entries, expected {' or '.join(map(str, expected))} {what}")
+
+    def shape(section: str, key: str, value: Any, rows: int, cols: int) -> None:
+        if isinstance(value, list) and value and all(isinstance(row, list) for row in value):
+            got = (len(value), len(value[0]) if all(len(row) == len(value[0]) for row in value) else None)
+            if got != (rows, cols):
+                bad.append(f"[{section}] {key} has shape {got[0]}×{got[1] or '?'}, expected {rows}×{cols}")
+
+    count("system", "operating_point", sec("system").get("operating_point"), (n, n + r), "(x or (x, y))")
+    ctl = sec("controller")
+    shape("controller", "gain", ctl.get("gain"), m, n + r)
+    count("controller", "poles", ctl.get("poles"), (n + r,), "(n + r)")
+    lqr = ctl.get("lqr") if isinstance(ctl.get("lqr"), Mapping) else {}
+    shape("controller.lqr", "Q", lqr.get("Q"), n + r, n + r)
+    shape("controller.lqr", "R", lqr.get("R"), m, m)
+    sim = sec("simulation")
+    count("simulation", "initial_state", sim.get("initial_state"), (n,), "(n)")
+    count("simulation", "initial_compensator", sim.get("initial_compensator"), (r,), "(r)")
+    if bad:
+        raise ConfigError(f"{root.source}: {len(bad)} size mismatch(es){note}: " + "; ".join(bad))
+
+
+def _fill_derived(root: _Reader, cert: Certificate, chains, x, params, op):
+    """For a derived certificate: the missing [simulation] initial_compensator (y₀ with Φ(x₀, y₀)
+    closest to the reference's flag at t = 0, least squares) and the missing operating point
+    (x₀, y₀). Returns the reader over the completed data and the operating point."""
+    sim = root.data.get("simulation")
+    r = len(cert.compensator_states)
+    if not isinstance(sim, Mapping) or not isinstance(sim.get("initial_state"), list):
+        return root, op
+    if "initial_compensator" in sim and op is not None:
+        return root, op
+    y0 = sim.get("initial_compensator")
+    if y0 is None:
+        y0 = _fit_compensator(root, cert, chains, sim["initial_state"], x, params) if r else []
+    data = dict(root.data)
+    data["simulation"] = {**sim, "initial_compensator": list(y0)}
+    if op is None:
+        op = tuple(float(v) for v in (*sim["initial_state"], *y0))
+    return _Reader(root.source, data, root.section), op
+
+
+def _fit_compensator(root: _Reader, cert: Certificate, chains, x0, x, params) -> list[float]:
+    """y₀ minimising ‖Φ(x₀, y₀) − (reference flag at t = 0)‖ (zeros without a usable reference)."""
+    import numpy as np
+    from scipy.optimize import least_squares
+
+    r = len(cert.compensator_states)
+    ref = root.data.get("reference")
+    if not isinstance(ref, Mapping) or any(v is None for v in params.values()):
+        return [0.0] * r
+    try:
+        if len(x0) != len(x) or not all(isinstance(v, (int, float)) for v in x0):
+            return [0.0] * r
+        t = sp.Symbol("t", real=True)
+        exprs = _Reader(root.source, ref, "reference").exprs("flat_outputs", {"t": t, **{p.name: p for p in params}})
+        if exprs is None or len(exprs) != len(chains):
+            return [0.0] * r
+        values = {**params, **dict(zip(x, (float(v) for v in x0), strict=True))}
+        target = [
+            float(sp.diff(e, t, k).subs(params).subs(t, 0))
+            for e, c in zip(exprs, chains, strict=True)
+            for k in range(c)
+        ]
+        phi = [e.subs(values) for e in cert.coordinates]
+        fn = sp.lambdify([cert.compensator_states], phi, modules="numpy")
+
+        def residual(y):
+            with np.errstate(all="ignore"):
+                out = np.asarray(fn(y), dtype=float) - target
+            return np.where(np.isfinite(out), out, 1e6)
+
+        best, best_cost = np.zeros(r), np.inf
+        for start in (np.ones(r), -np.ones(r), np.full(r, 10.0), np.full(r, -10.0)):
+            sol = least_squares(residual, start)
+            if np.isfinite(sol.cost) and sol.cost < best_cost:
+                best, best_cost = sol.x, sol.cost
+        return [float(v) for v in best]
+    except (ConfigError, TypeError, ValueError, ZeroDivisionError, ArithmeticError):
+        return [0.0] * r
 
 
 def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, name: str, source: str) -> Problem:
