@@ -264,6 +264,11 @@ class _Algebra:
             while True:
                 (qd,), rd = den.div([s2])
                 if rd or qd == 0:
+                    (qn,), rn = num.div([s2])
+                    (a,), b = den.div([S])
+                    if not rn and qn and not b:  # (S² qn) / (S a) = S qn / a
+                        num, den = S * qn, a
+                        continue
                     break
                 (qn,), rn = num.div([s2])
                 if not rn:
