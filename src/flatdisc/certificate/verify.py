@@ -28,7 +28,7 @@ from sympy.matrices.exceptions import NonInvertibleMatrixError
 from ..errors import ConfigError, FlatnessError
 from ..model.system import Certificate, ContinuousSystem
 from .linear import FlatStructure, flat_structure
-from .zero_test import Algebraizer, ZeroTest, random_point, reduce, test_zero, variety_point
+from .zero_test import Algebraizer, ZeroTest, _plain_rational, random_point, reduce, test_zero, variety_point
 
 
 @dataclass(frozen=True)
@@ -318,7 +318,7 @@ def _readable(fac: sp.Expr) -> sp.Expr:
     if fac.has(sp.sin, sp.cos) and sp.count_ops(fac) < 60:
         try:
             short = sp.trigsimp(fac)
-            if sp.count_ops(short) < sp.count_ops(fac):
+            if sp.count_ops(short) < sp.count_ops(fac) and not short.has(sp.pi):
                 return short
         except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
             pass
@@ -356,9 +356,18 @@ def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr
             fac = _readable(fac)
             if fac.could_extract_minus_sign():
                 fac = -fac
-            if not any(sp.expand(fac - g) == 0 for g in found):
+            if not any(_same_factor(fac, g) for g in found):
                 found.append(fac)
     return tuple(found)
+
+
+def _same_factor(f: sp.Expr, g: sp.Expr) -> bool:
+    """f = g identically (modulo sin² + cos² = 1), decided like the certificate identity."""
+    if f.free_symbols != g.free_symbols:
+        return False
+    if sp.expand(f - g) == 0:
+        return True
+    return test_zero(f - g).zero
 
 
 Progress = Callable[[str], None]
@@ -473,7 +482,7 @@ def verify(
 def _show(e: sp.Expr) -> str:
     """A short readable form of an expression for an error message."""
     try:
-        if sp.count_ops(e) < 150:
+        if sp.count_ops(e) < 150 and _plain_rational(e):
             return sp.sstr(sp.factor(sp.cancel(sp.together(e))))
     except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
         pass

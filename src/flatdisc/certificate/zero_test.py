@@ -318,13 +318,28 @@ def _witness(expr: sp.Expr, seed: int) -> tuple[dict | None, object]:
 
 
 def _display(expr: sp.Expr) -> sp.Expr:
-    """A readable form of a non-zero residual, without spending long on it."""
-    if sp.count_ops(expr) < 150:
+    """A readable form of a non-zero residual, without spending long on it: factored
+    when it is a small rational function (factoring around exp, powers with rational
+    exponents etc. can take SymPy minutes), else as it is."""
+    if sp.count_ops(expr) < 150 and _plain_rational(expr):
         try:
             return sp.factor(expr)
         except (sp.PolynomialError, TypeError, ValueError):
             return expr
     return expr
+
+
+def _plain_rational(expr: sp.Expr) -> bool:
+    """Only +, ×, integer powers, symbols and rationals (sin/cos allowed as generators)."""
+    for node in sp.preorder_traversal(expr):
+        if node.is_Symbol or node.is_Rational or node.is_Add or node.is_Mul:
+            continue
+        if node.is_Pow and node.exp.is_Integer:
+            continue
+        if isinstance(node, (sp.sin, sp.cos)) and node.args[0].is_Symbol:
+            continue
+        return False
+    return True
 
 
 def _sz_method(points: int, degree: int) -> str:
