@@ -623,19 +623,33 @@ def _compress_affine(
     """The input change w = β(ξ) w̃ for an affine d = a + D w of rank q < m: β = [C | N] with N a
     basis of ker D, so that only w̃₁…w̃_q act; (β, w̃ = β⁻¹w in readable inputs, a description
     of the acting ones)."""
-    R, P = _pivots(alg, D, q, rng)
-    if R is None:
+    choices = _pivots(alg, D, q, rng)
+    if not choices:
         raise FlatnessError(f"{name}: cannot compress the decoupling matrix {shown(D)} (rank {q})")
-    # kernel vectors k_f = e_f − Σ_P (D_RP⁻¹ D_Rf)_p e_p for the free columns f
-    DRP = D.extract(R, P)
-    kernel = []
-    for f in (j for j in range(m) if j not in P):
-        sol = DRP.LUsolve(D.extract(R, [f]))
-        k = sp.zeros(m, 1)
-        k[f] = 1
-        for p_idx, val in zip(P, sol, strict=True):
-            k[p_idx] = alg.reduce(-val)
-        kernel.append(k)
+    best = None
+    for R, P in choices:
+        # kernel vectors k_f = e_f − Σ_P (D_RP⁻¹ D_Rf)_p e_p for the free columns f
+        DRP = D.extract(R, P)
+        kernel = []
+        for f in (j for j in range(m) if j not in P):
+            sol = _linsolve(alg, DRP, D.extract(R, [f]))
+            k = sp.zeros(m, 1)
+            k[f] = 1
+            for p_idx, val in zip(P, sol, strict=True):
+                k[p_idx] = alg.reduce(-val)
+            kernel.append(k)
+        # prefer a kernel without denominators: a denominator of β⁻¹ is a spurious singularity
+        score = (
+            sum(
+                sp.Poly(sp.denom(e), *sorted(e.free_symbols, key=str)).total_degree() if e.free_symbols else 0
+                for k in kernel
+                for e in k
+            ),
+            sum(sp.count_ops(e) for k in kernel for e in k),
+        )
+        if best is None or score < best[0]:
+            best = (score, P, kernel)
+    _, P, kernel = best
     # [e_P | kernel] is invertible (its free rows are the identity)
     beta = sp.Matrix.hstack(*[sp.eye(m)[:, c] for c in P], *kernel)
     binv = beta.inv().applyfunc(alg.reduce)
@@ -643,8 +657,9 @@ def _compress_affine(
     return beta, meaning, ", ".join(sp.sstr(alg.back(e)) for e in meaning[:q])
 
 
-def _pivots(alg: _Algebra, D: sp.Matrix, q: int, rng: random.Random) -> tuple[list[int] | None, list[int]]:
-    """q rows R and q columns P of D with D[R, P] generically invertible (greedy, at a random point)."""
+def _pivots(alg: _Algebra, D: sp.Matrix, q: int, rng: random.Random) -> list[tuple[list[int], list[int]]]:
+    """Every choice of q rows R and q columns P of D with D[R, P] generically invertible
+    (decided at a random point; a fixed row choice R, every column choice)."""
     for _ in range(3):
         pt = alg.point(sorted(D.free_symbols, key=str), rng)
         try:
@@ -660,15 +675,16 @@ def _pivots(alg: _Algebra, D: sp.Matrix, q: int, rng: random.Random) -> tuple[li
                 rows.append(i)
             if len(rows) == q:
                 break
-        cols: list[int] = []
-        for j in range(Dn.shape[1]):
-            if np.linalg.matrix_rank(Dn[np.ix_(rows, [*cols, j])], tol=tol) == len(cols) + 1:
-                cols.append(j)
-            if len(cols) == q:
-                break
-        if len(rows) == q and len(cols) == q:
-            return rows, cols
-    return None, []
+        if len(rows) != q:
+            continue
+        out = [
+            (rows, list(P))
+            for P in itertools.combinations(range(Dn.shape[1]), q)
+            if np.linalg.matrix_rank(Dn[np.ix_(rows, list(P))], tol=tol) == q
+        ]
+        if out:
+            return out
+    return []
 
 
 def _primitive(alg: _Algebra, col: sp.Matrix) -> sp.Matrix:
@@ -720,12 +736,16 @@ def _solve(alg: _Algebra, ds, D: sp.Matrix, w, v, name: str) -> dict[sp.Symbol, 
             raise FlatnessError(f"{name}: the input {wj} enters through {h} and otherwise; cannot solve for it")
         inverse[wj] = (T, _INVERSES[type(h)](T))
         unknowns.append(T)
-    dvec = dvec.applyfunc(alg.reduce)
-    M = dvec.jacobian(unknowns).applyfunc(alg.reduce)
-    if M.has(*unknowns):
-        raise FlatnessError(f"{name}: the highest derivatives of the flat outputs cannot be solved for the inputs")
-    a = (dvec - M * sp.Matrix(unknowns)).applyfunc(alg.reduce)
-    values = dict(zip(unknowns, _linsolve(alg, M, sp.Matrix(v) - a), strict=True))
+    fast = _solve_field(alg, dvec, unknowns, v)
+    if fast is not None:
+        values = dict(zip(unknowns, fast, strict=True))
+    else:
+        dvec = dvec.applyfunc(alg.reduce)
+        M = dvec.jacobian(unknowns).applyfunc(alg.reduce)
+        if M.has(*unknowns):
+            raise FlatnessError(f"{name}: the highest derivatives of the flat outputs cannot be solved for the inputs")
+        a = (dvec - M * sp.Matrix(unknowns)).applyfunc(alg.reduce)
+        values = dict(zip(unknowns, _linsolve(alg, M, sp.Matrix(v) - a), strict=True))
     out: dict[sp.Symbol, sp.Expr] = {}
     for wj in w:
         if wj in inverse:
@@ -733,6 +753,82 @@ def _solve(alg: _Algebra, ds, D: sp.Matrix, w, v, name: str) -> dict[sp.Symbol, 
             out[wj] = inv.xreplace({T: values[T]})
         else:
             out[wj] = values[wj]
+    return out
+
+
+def _field_of(alg: _Algebra, exprs: Sequence[sp.Expr], extra: Sequence[sp.Symbol] = ()):
+    """(field, elements, generators, masks) with non-rational atoms masked as generators, or None."""
+    masks: dict[sp.Expr, sp.Dummy] = {}
+    for e in exprs:
+        for a in e.atoms(sp.Function, sp.Pow):
+            if not (isinstance(a, sp.Pow) and a.exp.is_Integer):
+                masks.setdefault(a, sp.Dummy("a"))
+    exprs = [e.xreplace(masks) for e in exprs]
+    syms = set().union(*(e.free_symbols for e in exprs)) | set(extra)
+    syms |= {x for s_, c_ in alg.pairs.values() if s_ in syms or c_ in syms for x in (s_, c_)}
+    gens = alg._gens(syms)
+    try:
+        K, elems = sfield(exprs, *gens)
+    except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
+        return None
+    if K.domain not in (sp.QQ, sp.ZZ):
+        return None
+    return K, elems, gens, masks
+
+
+def _nf(alg: _Algebra, f, gens: list[sp.Symbol]):
+    """f with numerator and denominator reduced modulo S² + C² − 1 (a field element)."""
+    R = f.numer.ring
+    ideal = [R(s**2 + c**2 - 1) for s, c in alg.pairs.values() if s in gens and c in gens]
+    if not ideal:
+        return f
+    return f.field.new(f.numer.rem(ideal), f.denom.rem(ideal))
+
+
+def _det(alg: _Algebra, M: list[list], gens) -> object:
+    """Determinant by cofactors (small matrices), normalised after each product."""
+    n = len(M)
+    if n == 1:
+        return M[0][0]
+    total = None
+    for j in range(n):
+        if not M[0][j]:
+            continue
+        minor = [row[:j] + row[j + 1 :] for row in M[1:]]
+        term = _nf(alg, M[0][j] * _det(alg, minor, gens), gens)
+        term = term if j % 2 == 0 else -term
+        total = term if total is None else total + term
+    return _nf(alg, total, gens) if total is not None else M[0][0].field.zero
+
+
+def _solve_field(alg: _Algebra, dvec: sp.Matrix, unknowns: list, v) -> list[sp.Expr] | None:
+    """d(ξ, U) = v, d affine in the unknowns U, by Cramer's rule in the sparse rational field."""
+    if len(unknowns) > 4:
+        return None
+    got = _field_of(alg, list(dvec), [*unknowns, *v])
+    if got is None:
+        return None
+    K, elems, gens, masks = got
+    if set(masks) and any(a.has(*unknowns) for a in masks):
+        return None
+    idx = {g: K.gens[i] for i, g in enumerate(gens)}
+    U = [idx[u] for u in unknowns]
+    n = len(unknowns)
+    M = [[_nf(alg, d.diff(u), gens) for u in U] for d in elems]
+    if any(Mij.diff(u) for row in M for Mij in row for u in U):
+        raise FlatnessError("the highest derivatives of the flat outputs are not affine in the inputs solved for")
+    rhs = [
+        _nf(alg, idx[vi] - (d - sum((Mij * u for Mij, u in zip(row, U, strict=True)), K.zero)), gens)
+        for vi, d, row in zip(v, elems, M, strict=True)
+    ]
+    det = _det(alg, M, gens)
+    if not det.numer:
+        raise FlatnessError("the decoupling matrix is singular")
+    back = {d: a for a, d in masks.items()}
+    out = []
+    for j in range(n):
+        Mj = [row[:j] + [r] + row[j + 1 :] for row, r in zip(M, rhs, strict=True)]
+        out.append(alg._normal(_det(alg, Mj, gens) / det, gens).xreplace(back))
     return out
 
 
@@ -754,34 +850,26 @@ def _linsolve(alg: _Algebra, M: sp.Matrix, rhs: sp.Matrix) -> list[sp.Expr]:
 
 
 def _linsolve_field(alg: _Algebra, M: sp.Matrix, rhs: sp.Matrix) -> list[sp.Expr] | None:
-    entries = list(M) + list(rhs)
-    masks: dict[sp.Expr, sp.Dummy] = {}
-    for e in entries:
-        for a in e.atoms(sp.Function, sp.Pow):
-            if not (isinstance(a, sp.Pow) and a.exp.is_Integer):
-                masks.setdefault(a, sp.Dummy("a"))
-    entries = [e.xreplace(masks) for e in entries]
-    gens = alg._gens(set().union(*(e.free_symbols for e in entries)))
-    try:
-        K, elems = sfield(entries, *gens)
-    except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
-        return None
-    if K.domain not in (sp.QQ, sp.ZZ):
-        return None
+    """M⁻¹ rhs by Cramer's rule in the sparse rational field (None where it does not apply)."""
     n = M.rows
-    A = [elems[i * n : (i + 1) * n] + [elems[n * n + i]] for i in range(n)]
-    ideal_zero = alg._normal  # pivots are tested modulo S² + C² = 1
-    for col in range(n):
-        piv = next((i for i in range(col, n) if ideal_zero(A[i][col], gens) != 0), None)
-        if piv is None:
-            raise FlatnessError("the decoupling matrix is singular")
-        A[col], A[piv] = A[piv], A[col]
-        for i in range(n):
-            if i != col and A[i][col]:
-                factor = A[i][col] / A[col][col]
-                A[i] = [a - factor * b for a, b in zip(A[i], A[col], strict=True)]
+    if n > 4:
+        return None
+    got = _field_of(alg, [*M, *rhs])
+    if got is None:
+        return None
+    K, elems, gens, masks = got
+    elems = [_nf(alg, e, gens) for e in elems]
+    A = [elems[i * n : (i + 1) * n] for i in range(n)]
+    b = elems[n * n :]
+    det = _det(alg, A, gens)
+    if not det.numer:
+        raise FlatnessError("the decoupling matrix is singular")
     back = {d: a for a, d in masks.items()}
-    return [alg._normal(A[i][n] / A[i][i], gens).xreplace(back) for i in range(n)]
+    out = []
+    for j in range(n):
+        Aj = [row[:j] + [r] + row[j + 1 :] for row, r in zip(A, b, strict=True)]
+        out.append(alg._normal(_det(alg, Aj, gens) / det, gens).xreplace(back))
+    return out
 
 
 def _second(dvec: sp.Matrix, wj: sp.Symbol, w) -> bool:
