@@ -213,3 +213,24 @@ def test_progress_lines_go_to_stderr_after_the_delay(seed_problem):
     quiet = io.StringIO()
     fd.verify(seed_problem.system, seed_problem.certificate, progress=StatusLines("check", delay=1e9, stream=quiet))
     assert quiet.getvalue() == ""
+
+
+@pytest.mark.parametrize("f", ["exp(x2/3 + 1/5)", "log(x2/3 + 1/5)", "sqrt(x2/3 + 1/5)", "tanh(x2/3 + 1/5)"])
+def test_wrong_transcendental_certificates_are_refused_as_typed_errors(f):
+    """z2 = f(x2) with u = v: B = f'(x2) is not constant; refused with a readable message
+    (factoring such residuals used to run for minutes)."""
+    prob = _scalar([f, "u"], ["x1", f])
+    with pytest.raises(fd.FlatnessError, match="B is not constant"):
+        fd.verify(prob.system, prob.certificate)
+
+
+@pytest.mark.parametrize("f", ["exp(x2)*sin(x2) + 2*x2", "asin(x2/3)", "x2*(1 + x2**2)**(3/2)", "atan2(x2, 2) + x2"])
+def test_transcendental_changes_of_coordinates_verify(f):
+    """x1' = f(x2), x2' = u with z = (x1, f(x2)) and u = v/f'(x2): z1' = z2, z2' = v."""
+    x2 = sp.Symbol("x2")
+    from flatdisc.model.expressions import parse_expression
+
+    fe = parse_expression(f, {"x2": x2})
+    prob = _scalar([f, "u"], ["x1", f], feedback=(f"v/({sp.sstr(sp.diff(fe, x2))})",))
+    vc = fd.verify(prob.system, prob.certificate)
+    assert vc.kappa == (2,) and vc.A.tolist() == [[0, 1], [0, 0]] and vc.B.tolist() == [[0], [1]]
