@@ -9,13 +9,20 @@ with
 
 Continuous time is the same with time derivatives y^{(j)} = (d/dt)^j φ, d/dt = f·∂_x +
 Σ u^{(l+1)}·∂_{u^{(l)}}, instead of shifts. Both are decided by generic ranks of the
-Jacobians at a random point (seeded, reported); N is searched up to (p + 1)·n + 1.
+Jacobians at a random point (seeded, reported); N is searched up to (p + 1)·n + 1, and
+the Jacobians of y^{[j]} / y^{(j)} are only built up to the order the decision needs.
+
+Precision. At small h the shifts y, y⁺, … are O(h^j)-close, so the singular values of the
+stacked Jacobian span many decades; like the distribution dimensions of the forward-
+flatness test, a check whose rank decisions were not clear-cut in double precision is
+repeated with 40 and then 80 digits (:data:`~flatdisc.analysis.generic.PRECISIONS`). A
+check that is still not clear-cut is reported ``decided = False`` with its margins.
 """
 
 from __future__ import annotations
 
 import random
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,13 +32,14 @@ import sympy as sp
 from ..errors import ConfigError
 from ..model.system import ContinuousSystem
 from .discrete import DiscreteSystem
-from .generic import RankLog, rank_of, rational_point, sample_parameters
+from .generic import FLOAT, PRECISIONS, Backend, RankLog, rank_of, rational_point, sample_parameters
 
 
 @dataclass(frozen=True)
 class FlatOutputCheck:
     """``is_flat_output``; ``order`` the N at which x and u became functions of the
-    shifts/derivatives; ``ranks`` the rank of the stacked Jacobian for N = 0, 1, …"""
+    shifts/derivatives; ``ranks`` the rank of the stacked Jacobian for N = 0, 1, …;
+    ``decided`` whether every rank decision was clear-cut at the final arithmetic."""
 
     is_flat_output: bool
     output: tuple[str, ...]
@@ -42,10 +50,12 @@ class FlatOutputCheck:
     point: tuple[str, ...]
     parameters: dict[str, str]
     margins: dict[str, Any] = field(default_factory=dict)
+    decided: bool = True
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "is_flat_output": self.is_flat_output,
+            "decided": self.decided,
             "output": list(self.output),
             "order": self.order,
             "ranks": list(self.ranks),
@@ -57,14 +67,20 @@ class FlatOutputCheck:
         }
 
 
+Blocks = Callable[[int], np.ndarray]
+"""j ↦ the Jacobian of y^{[j]} (or y^{(j)}) with respect to all variables (m rows)."""
+
+
 def _decide(
-    blocks: list[np.ndarray], selectors: np.ndarray, m: int, log: RankLog
+    block: Blocks, count: int, selectors: np.ndarray, m: int, log: RankLog, bk: Backend
 ) -> tuple[bool, int | None, list[int], str]:
     ranks: list[int] = []
-    for N in range(len(blocks)):
-        stack = np.vstack(blocks[: N + 1])
+    blocks: list[np.ndarray] = []
+    for N in range(count):
+        blocks.append(block(N))
+        stack = np.vstack(blocks)
         cols = stack.shape[1]
-        r = rank_of(stack, log)
+        r = rank_of(stack, log, bk)
         ranks.append(r)
         if r < m * (N + 1):
             return (
@@ -74,10 +90,30 @@ def _decide(
                 f"the components of y and its shifts up to order {N} are dependent (rank {r} < {m * (N + 1)})",
             )
         sel = selectors[:, :cols]
-        if rank_of(np.vstack([stack, sel]), log) == r:
+        if rank_of(np.vstack([stack, sel]), log, bk) == r:
             return True, N, ranks, f"x and u are functions of y and its shifts up to order {N}"
-    N = len(blocks) - 1
+    N = count - 1
     return False, None, ranks, f"x and u are not functions of y and its shifts up to order {N} (the search bound)"
+
+
+def _escalating(
+    run: Callable[[Backend], tuple[bool, int | None, list[int], str, RankLog]], precision: int | None
+) -> tuple[tuple[bool, int | None, list[int], str], dict[str, Any], bool]:
+    """Run a rank check in double precision, then at 40 and 80 digits while its rank
+    decisions are not clear-cut; (the decision, its margins, whether it was clear-cut)."""
+    ladder = [FLOAT, *(Backend(d) for d in PRECISIONS)] if precision is None else [Backend(precision)]
+    history: list[str] = []
+    for bk in ladder:
+        with bk.context():
+            ok, order, ranks, reason, log = run(bk)
+        clear = log.clear_cut(bk)
+        if clear:
+            break
+        history.append(f"{bk.name}: {'pass' if ok else 'fail'} ({log.margins()})")
+    margins = {**log.as_dict(), "arithmetic": bk.name}
+    if history:
+        margins["not_clear_cut"] = history
+    return (ok, order, ranks, reason), margins, clear
 
 
 def check_discrete_flat_output(
@@ -87,9 +123,11 @@ def check_discrete_flat_output(
     input_shifts: Sequence[Sequence[sp.Symbol]] = (),
     seed: int = 0,
     max_order: int | None = None,
+    precision: int | None = None,
 ) -> FlatOutputCheck:
     """The discrete rank test of the module docstring; ``input_shifts[l]`` are the symbols
-    standing for u^{[l+1]} in ``output``."""
+    standing for u^{[l+1]} in ``output``. ``precision`` None: adaptive (see the module
+    docstring); a number: that many digits."""
     n, m = system.n, system.m
     output = [sp.sympify(e) for e in output]  # safe: SymPy objects or numbers, never user strings
     if len(output) != m:
@@ -104,40 +142,53 @@ def check_discrete_flat_output(
     N_max = (p + 1) * n + 1 if max_order is None else max_order
     rng = random.Random(seed)
     values = sample_parameters(system.parameters, rng)
-    ev = system.evaluator(values)
     subs = dict(values)
     phi = sp.Matrix([e.subs(subs) for e in output])
     args = [*system.states, *[s for sh in shifts for s in sh]]
-    fn = sp.lambdify(args, [*phi, *phi.jacobian(args)], modules="numpy", cse=True)
+    exprs = [*phi, *phi.jacobian(args)]
     op = system.operating_point
     spread = 0.1 if op is not None else 0.5
     x0 = rational_point(rng, op[:n] if op is not None else None, n, spread)
     us = [rational_point(rng, None, m, 0.3) for _ in range(N_max + p + 1)]
     point = [*x0, *[c for u in us for c in u]]
     total = n + m * len(us)
-    x = np.array([float(c) for c in x0])
-    X = np.hstack([np.eye(n), np.zeros((n, total - n))])
 
-    def u_sel(i: int) -> np.ndarray:
-        E = np.zeros((m, total))
-        E[:, n + m * i : n + m * (i + 1)] = np.eye(m)
-        return E
+    def run(bk: Backend) -> tuple[bool, int | None, list[int], str, RankLog]:
+        ev = system.evaluator(values, bk)
+        fn = sp.lambdify(args, exprs, modules=bk.modules(), cse=True)
+        eye = np.eye(total)
+        E = bk.asarray(eye)
+        X = E[:n].copy()
+        us_b = [bk.asarray(u) for u in us]
+        state = {"x": bk.asarray(x0), "X": X, "j": 0}
 
-    log = RankLog()
-    blocks = []
-    for j in range(N_max + 1):
-        uj = [np.array([float(c) for c in us[j + k]]) for k in range(p + 1)]
-        out = np.array(fn(*x, *np.concatenate(uj)), dtype=float)
-        J = out[m:].reshape(m, n + m * (p + 1))
-        row = J[:, :n] @ X
-        for k in range(p + 1):
-            row = row + J[:, n + m * k : n + m * (k + 1)] @ u_sel(j + k)
-        blocks.append(row)
-        fx, Df = ev(x, uj[0])
-        X = Df[:, :n] @ X + Df[:, n:] @ u_sel(j)
-        x = np.asarray(fx, dtype=float)
-    selectors = np.vstack([np.hstack([np.eye(n), np.zeros((n, total - n))]), u_sel(0)])
-    ok, order, ranks, reason = _decide(blocks, selectors, m, log)
+        def u_sel(i: int) -> np.ndarray:
+            return E[n + m * i : n + m * (i + 1)]
+
+        def block(j: int) -> np.ndarray:
+            # the shifts are generated in order: advance the state from j − 1 to j first
+            while state["j"] < j:
+                k = state["j"]
+                fx, Df = ev(state["x"], us_b[k])
+                state["X"] = Df[:, :n] @ state["X"] + Df[:, n:] @ u_sel(k)
+                state["x"] = fx
+                state["j"] = k + 1
+            uj = np.concatenate([us_b[j + k] for k in range(p + 1)])
+            with np.errstate(all="ignore"):
+                out = bk.asarray(list(fn(*state["x"], *uj)))
+            J = out[m:].reshape(m, n + m * (p + 1))
+            row = J[:, :n] @ state["X"]
+            for k in range(p + 1):
+                row = row + J[:, n + m * k : n + m * (k + 1)] @ u_sel(j + k)
+            if not bk.isfinite(row):
+                raise FloatingPointError("non-finite entries in a rank computation")
+            return row
+
+        selectors = np.vstack([E[:n], u_sel(0)])
+        log = RankLog()
+        return (*_decide(block, N_max + 1, selectors, m, log, bk), log)
+
+    (ok, order, ranks, reason), margins, clear = _escalating(run, precision)
     return FlatOutputCheck(
         ok,
         tuple(sp.sstr(e) for e in output),
@@ -147,7 +198,8 @@ def check_discrete_flat_output(
         seed,
         tuple(sp.sstr(c) for c in point),
         {str(k): sp.sstr(v) for k, v in values.items()},
-        log.as_dict(),
+        margins,
+        clear,
     )
 
 
@@ -163,8 +215,11 @@ def check_continuous_flat_output(
     input_derivative_symbols: Sequence[Sequence[sp.Symbol]] = (),
     seed: int = 0,
     max_order: int | None = None,
+    precision: int | None = None,
 ) -> FlatOutputCheck:
-    """The continuous-time rank test (time derivatives instead of shifts)."""
+    """The continuous-time rank test (time derivatives instead of shifts). The derivative
+    y^{(j)} and its Jacobian are built symbolically only up to the order the decision
+    reaches, each once (they are kept across a precision escalation)."""
     n, m = system.n, system.m
     output = [sp.sympify(e) for e in output]  # safe: SymPy objects or numbers, never user strings
     if len(output) != m:
@@ -192,19 +247,40 @@ def check_continuous_flat_output(
     x0 = rational_point(rng, op[: system.n] if op is not None else None, n, spread)
     us = [rational_point(rng, None, m, 0.3) for _ in ders]
     point = [*x0, *[c for u in us for c in u]]
-    values_pt = [float(c) for c in point]
-    log = RankLog()
-    current = [e.subs(subs) for e in output]
-    blocks = []
-    for _ in range(N_max + 1):
-        J = sp.Matrix(current).jacobian(args)
-        fn = sp.lambdify(args, list(J), modules="numpy", cse=True)
-        blocks.append(np.array(fn(*values_pt), dtype=float).reshape(m, len(args)))
-        current = [ddt(e) for e in current]
     total = len(args)
-    selectors = np.zeros((n + m, total))
-    selectors[:, : n + m] = np.eye(n + m)
-    ok, order, ranks, reason = _decide(blocks, selectors, m, log)
+    levels: list[list[sp.Expr]] = [[e.subs(subs) for e in output]]
+    jacobians: list[tuple[list[sp.Expr], list[int]]] = []
+
+    def jacobian(j: int) -> tuple[list[sp.Expr], list[int]]:
+        while len(jacobians) <= j:
+            k = len(jacobians)
+            if k > 0 and len(levels) <= k:
+                levels.append([ddt(e) for e in levels[k - 1]])
+            current = levels[k]
+            used = sorted({args.index(s) for e in current for s in e.free_symbols if s in args})
+            jacobians.append(([sp.diff(e, args[c]) for e in current for c in used], used))
+        return jacobians[j]
+
+    def run(bk: Backend) -> tuple[bool, int | None, list[int], str, RankLog]:
+        values_pt = [bk.number(c) for c in point]
+
+        def block(j: int) -> np.ndarray:
+            entries, used = jacobian(j)
+            row = bk.asarray(np.zeros((m, total)))
+            if used:
+                fn = sp.lambdify([args[c] for c in used], entries, modules=bk.modules(), cse=True)
+                with np.errstate(all="ignore"):
+                    vals = bk.asarray(list(fn(*[values_pt[c] for c in used]))).reshape(m, len(used))
+                row[:, used] = vals
+            if not bk.isfinite(row):
+                raise FloatingPointError("non-finite entries in a rank computation")
+            return row
+
+        selectors = bk.asarray(np.eye(n + m, total))
+        log = RankLog()
+        return (*_decide(block, N_max + 1, selectors, m, log, bk), log)
+
+    (ok, order, ranks, reason), margins, clear = _escalating(run, precision)
     reason = reason.replace("shifts", "time derivatives")
     return FlatOutputCheck(
         ok,
@@ -215,5 +291,6 @@ def check_continuous_flat_output(
         seed,
         tuple(sp.sstr(c) for c in point),
         {str(k): sp.sstr(v) for k, v in values.items()},
-        log.as_dict(),
+        margins,
+        clear,
     )

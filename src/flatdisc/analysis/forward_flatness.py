@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -49,7 +50,17 @@ import sympy as sp
 
 from ..errors import FlatdiscError, RefusalError
 from .discrete import DiscreteSystem, Evaluator
-from .generic import FLOAT, Backend, RankLog, column_space, null_space, rank_of, rational_point, sample_parameters
+from .generic import (
+    FLOAT,
+    PRECISIONS,
+    Backend,
+    RankLog,
+    column_space,
+    null_space,
+    rank_of,
+    rational_point,
+    sample_parameters,
+)
 
 METHOD = "generic rank at random rational points (probability-one decision)"
 
@@ -78,6 +89,7 @@ class ForwardFlatness:
     seconds: float
     method: str = METHOD
     notes: tuple[str, ...] = field(default_factory=tuple)
+    clear_cut: bool = True  # every rank decision was clear-cut at the final arithmetic
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -96,6 +108,7 @@ class ForwardFlatness:
             "rank_margins": dict(self.ranks),
             "seconds": round(self.seconds, 4),
             "notes": list(self.notes),
+            "clear_cut": self.clear_cut,
         }
 
 
@@ -166,7 +179,7 @@ class _Fibres:
             if q is not None:
                 return q
             size /= 2
-        raise RefusalError(
+        raise FibreError(
             f"no point of the fibre f⁻¹(x⁺) near the base trajectory could be found at level {level} "
             "(the random points may have left the domain of the map; try another --seed)"
         )
@@ -199,6 +212,48 @@ class _Fibres:
         return current, s_dim  # type: ignore[return-value]
 
 
+class FibreError(RefusalError):
+    """No point of a fibre f⁻¹(x⁺) could be found near the base trajectory."""
+
+
+FIBRE_ATTEMPTS = 6
+
+
+def _dimensions(system, ev, rng, seed, point, traj, log, bk):
+    """dim D_1, dim D_2, … (stopping at n or where the sequence stalls) and dim S_{k−1};
+    a base trajectory on which some fibre cannot be reached (Newton's method leaves the
+    domain, or the fibre has no point near it) is replaced by another random one, up to
+    FIBRE_ATTEMPTS times, before the test refuses."""
+    n, m = system.n, system.m
+    failure: FibreError | None = None
+    for attempt in range(1, FIBRE_ATTEMPTS + 1):
+        if attempt > 1:
+            try:
+                point, traj = _trajectory(system, ev, rng, n + 2, bk)
+            except (FlatdiscError, ZeroDivisionError, FloatingPointError, ValueError, TypeError):
+                continue
+            if not all(bk.isfinite(p) for p in traj):
+                continue
+        fib = _Fibres(ev, n, m, traj, np.random.default_rng(seed if attempt == 1 else [seed, attempt]), log, bk)
+        top = n + 1
+        dims: list[int] = []
+        sdims: list[int] = []
+        previous = 0
+        try:
+            for k in range(1, n + 2):
+                D, s_dim = fib.distribution(k, traj[top][:n], top)
+                dims.append(D.shape[1])
+                sdims.append(s_dim)
+                if D.shape[1] == n or D.shape[1] == previous:
+                    break
+                previous = D.shape[1]
+        except FibreError as exc:
+            failure = exc
+            continue
+        return dims, sdims, fib, point, attempt
+    raise FibreError(f"{system.name}: {failure} ({FIBRE_ATTEMPTS} random base trajectories tried)")
+
+
 def _trajectory(system: DiscreteSystem, ev: Evaluator, rng: random.Random, length: int, bk: Backend):
     n, m = system.n, system.m
     op = system.operating_point
@@ -216,32 +271,52 @@ def _trajectory(system: DiscreteSystem, ev: Evaluator, rng: random.Random, lengt
     return point, traj
 
 
-def forward_flatness(system: DiscreteSystem, *, seed: int = 0, precision: int | None = None) -> ForwardFlatness:
+def forward_flatness(
+    system: DiscreteSystem,
+    *,
+    seed: int = 0,
+    precision: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> ForwardFlatness:
     """Run the test on x⁺ = f(x, u) (see the module docstring); raise
     :class:`RefusalError` where its assumptions fail at the random point.
 
-    ``precision`` None: double precision first, and again with 40-digit mpmath arithmetic
-    when a rank decision was not clear-cut (a dropped singular value above 1e-12, or a kept
-    one less than 1e5 times the largest dropped, relative to the largest of its matrix);
-    a number: that many digits from the start.
+    ``precision`` None: double precision first, and again with 40- and then 80-digit
+    mpmath arithmetic while a rank decision was not clear-cut (see
+    :meth:`~flatdisc.analysis.generic.RankLog.clear_cut`); a number: that many digits from
+    the start. ``progress`` receives one line per escalation.
     """
     t0 = time.perf_counter()
-    if precision is None:
-        first = _run(system, seed, FLOAT)
-        ranks = first.ranks
-        kept, dropped = ranks["smallest_kept_singular_value"], ranks["largest_dropped_singular_value"]
-        if dropped <= 1e-12 and kept >= 1e5 * max(dropped, 1e-16):
-            return _timed(first, t0)
-        precision = 40
-        again = _run(system, seed, Backend(precision))
+    backend = FLOAT if precision is None else Backend(precision)
+    result = _run(system, seed, backend)
+    for digits in PRECISIONS if precision is None else ():
+        if _log_of(result).clear_cut(backend):
+            break
+        if progress is not None:
+            progress(f"forward-flatness test: ranks not clear-cut ({_log_of(result).margins()}); {digits} digits")
+        previous = result
+        backend = Backend(digits)
+        result = _run(system, seed, backend)
         note = (
-            f"double precision was not clear-cut (kept {ranks['smallest_kept_singular_value']:.1e}, dropped "
-            f"{ranks['largest_dropped_singular_value']:.1e}); decided with {precision}-digit arithmetic"
+            f"{previous.ranks['arithmetic']} was not clear-cut ({_log_of(previous).margins()}); "
+            f"decided with {digits}-digit arithmetic"
         )
-        if again.dimensions != first.dimensions:
-            note += f" (double precision had read dimensions {list(first.dimensions)})"
-        return _timed(_with_note(again, note), t0)
-    return _timed(_run(system, seed, Backend(precision)), t0)
+        if result.dimensions != previous.dimensions:
+            note += f" ({previous.ranks['arithmetic']} had read dimensions {list(previous.dimensions)})"
+        result = _with_note(result, note)
+    if not _log_of(result).clear_cut(backend):
+        result = _with_note(
+            result, f"the rank decisions were not clear-cut even at {backend.name} ({_log_of(result).margins()})"
+        )
+        result = ForwardFlatness(**{**result.__dict__, "clear_cut": False})
+    return _timed(result, t0)
+
+
+def _log_of(result: ForwardFlatness) -> RankLog:
+    log = RankLog()
+    log.smallest_kept = result.ranks["smallest_kept_singular_value"]
+    log.largest_dropped = result.ranks["largest_dropped_singular_value"]
+    return log
 
 
 def _timed(result: ForwardFlatness, t0: float) -> ForwardFlatness:
@@ -283,24 +358,17 @@ def _run_in(system: DiscreteSystem, seed: int, bk: Backend) -> ForwardFlatness:
         )
     if rank_of(J, log, bk) < n:
         raise RefusalError(f"{system.name}: rank Df < n = {n} at the random point: f is not a submersion")
-    fib = _Fibres(ev, n, m, traj, np.random.default_rng(seed), log, bk)
-    top = n + 1
-    dims: list[int] = []
-    sdims: list[int] = []
-    previous = 0
-    for k in range(1, n + 2):
-        D, s_dim = fib.distribution(k, traj[top][:n], top)
-        dims.append(D.shape[1])
-        sdims.append(s_dim)
-        if D.shape[1] == n or D.shape[1] == previous:
-            break
-        previous = D.shape[1]
+    dims, sdims, fib, point, attempts = _dimensions(system, ev, rng, seed, point, traj, log, bk)
     flat = dims[-1] == n
     deltas = [(0 if k == 0 else dims[k - 1]) + m for k in range(len(dims))]
     kernels = [d - s for d, s in zip(deltas, sdims, strict=True)]
     projectable = [dims[k] + kernels[k] for k in range(len(dims))]
     sfl = flat and all(e == d for e, d in zip(projectable, deltas, strict=True))
     notes = []
+    if attempts > 1:
+        notes.append(
+            f"a fibre could not be reached from {attempts - 1} base trajectory(ies); decided on trajectory {attempts}"
+        )
     if system.symbolic_parameters():
         names = ", ".join(str(p) for p in system.symbolic_parameters())
         notes.append(f"symbolic parameter(s) {names} sampled at random: the verdict holds for generic values")

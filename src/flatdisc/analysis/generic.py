@@ -18,6 +18,17 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy as sp
 
+from ..errors import RefusalError
+
+
+class NumericalError(RefusalError):
+    """A numerical-library failure (an SVD that does not converge, …) inside a rank decision."""
+
+
+PRECISIONS = (40, 80)
+"""The digits of the escalation after double precision: each rank test that was not
+clear-cut is repeated with more digits (see :meth:`RankLog.clear_cut`)."""
+
 RANK_TOL = 1e-8
 
 
@@ -40,6 +51,22 @@ class RankLog:
             self.smallest_kept = min(self.smallest_kept, float(rel[rank - 1]))
         if rank < rel.size:
             self.largest_dropped = max(self.largest_dropped, float(rel[rank]))
+
+    def clear_cut(self, backend: Backend) -> bool:
+        """Whether every rank decision was clear-cut: in double precision a dropped singular
+        value ≤ 1e-12 and a kept one ≥ 1e5 times the largest dropped (relative to the
+        largest of its matrix); at d digits a dropped one ≤ tol·1e-4 (tol = 10^−(d/2+2),
+        the rank threshold) and a kept one ≥ 1e5 times the largest dropped."""
+        if backend.dps is None:
+            return self.largest_dropped <= 1e-12 and self.smallest_kept >= 1e5 * max(self.largest_dropped, 1e-16)
+        floor = 10.0 ** (-backend.dps)
+        return self.largest_dropped <= backend.tol * 1e-4 and self.smallest_kept >= 1e5 * max(
+            self.largest_dropped, floor
+        )
+
+    def margins(self) -> str:
+        """The worst margins as text."""
+        return f"smallest kept {self.smallest_kept:.1e}, largest dropped {self.largest_dropped:.1e}"
 
     def as_dict(self) -> dict[str, float | int]:
         return {
@@ -182,24 +209,39 @@ class Backend:
         return mpmath.mpmathify(sp.N(number, self.dps + 5))
 
     def solve(self, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """x with A·x = b for a square A and one or several right-hand sides (columns of b).
+
+        In mpmath arithmetic A is factored once (Gaussian elimination with partial
+        pivoting on the whole augmented matrix [A | b]), not once per column; a singular
+        pivot raises ZeroDivisionError as mpmath's own solver does.
+        """
         if self.dps is None:
             return np.linalg.solve(A, b)
-        import mpmath
-
-        b = np.asarray(b, dtype=object)
-        if b.ndim == 1:
-            return np.array(list(mpmath.lu_solve(mpmath.matrix(A.tolist()), mpmath.matrix(b.tolist()))), dtype=object)
-        cols = [self.solve(A, b[:, j]) for j in range(b.shape[1])]
-        return np.array(cols, dtype=object).T
+        return _mp_solve(A, b)
 
     def svd(self, M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Full U, singular values (float, descending), full Vᵀ."""
+        """Full U, singular values (float, descending), full Vᵀ.
+
+        mpmath's SVD can stop with "no convergence" on matrices with clustered singular
+        values; it is then retried with twice the digits, and if that fails too the
+        failure becomes a :class:`NumericalError` (one line, no traceback)."""
         if self.dps is None:
-            return np.linalg.svd(M, full_matrices=True)
+            try:
+                return np.linalg.svd(M, full_matrices=True)
+            except np.linalg.LinAlgError as exc:
+                raise NumericalError(f"singular value decomposition failed in double precision: {exc}") from exc
         import mpmath
 
         r, c = M.shape
-        U, S, V = mpmath.svd_r(mpmath.matrix(M.tolist()), full_matrices=True)
+        for dps in (self.dps, 2 * self.dps):
+            try:
+                with mpmath.workdps(dps):
+                    U, S, V = mpmath.svd_r(mpmath.matrix(M.tolist()), full_matrices=True)
+                break
+            except (RuntimeError, ZeroDivisionError) as exc:
+                failure = exc
+        else:
+            raise NumericalError(f"singular value decomposition failed at {2 * self.dps} digits: {failure}")
         s = np.array([float(S[i]) for i in range(min(r, c))])
         Un = np.array([[U[i, j] for j in range(r)] for i in range(r)], dtype=object)
         Vn = np.array([[V[i, j] for j in range(c)] for i in range(c)], dtype=object)
@@ -215,6 +257,51 @@ class Backend:
     def maxabs(self, M: np.ndarray) -> float:
         M = np.asarray(M)
         return float(max((abs(v) for v in M.ravel()), default=0.0))
+
+
+def _mp_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Gaussian elimination with partial pivoting on [A | b] over mpmath numbers (the
+    current working precision); b is a vector or a matrix of right-hand sides."""
+    import mpmath
+
+    A = np.asarray(A, dtype=object)
+    b = np.asarray(b, dtype=object)
+    vector = b.ndim == 1
+    B = b.reshape(-1, 1) if vector else b
+    n = A.shape[0]
+    if A.shape != (n, n) or B.shape[0] != n:
+        raise ValueError(f"solve needs a square matrix and matching right-hand sides, got {A.shape} and {b.shape}")
+    k = B.shape[1]
+    rows = [[mpmath.mpmathify(v) for v in A[i]] + [mpmath.mpmathify(v) for v in B[i]] for i in range(n)]
+    scale = max((abs(v) for row in rows for v in row[:n]), default=mpmath.mpf(0))
+    tiny = scale * mpmath.eps * n
+    for j in range(n):
+        piv = max(range(j, n), key=lambda i: abs(rows[i][j]))
+        if abs(rows[piv][j]) <= tiny:
+            raise ZeroDivisionError("matrix is numerically singular")
+        rows[j], rows[piv] = rows[piv], rows[j]
+        pj = rows[j]
+        inv = 1 / pj[j]
+        for i in range(j + 1, n):
+            ri = rows[i]
+            factor = ri[j] * inv
+            if factor:
+                for c in range(j + 1, n + k):
+                    ri[c] -= factor * pj[c]
+    X = [[mpmath.mpf(0)] * k for _ in range(n)]
+    for i in range(n - 1, -1, -1):
+        ri = rows[i]
+        inv = 1 / ri[i]
+        for c in range(k):
+            acc = ri[n + c]
+            for q in range(i + 1, n):
+                acc -= ri[q] * X[q][c]
+            X[i][c] = acc * inv
+    out = np.empty((n, k), dtype=object)
+    for i in range(n):
+        for c in range(k):
+            out[i, c] = X[i][c]
+    return out[:, 0] if vector else out
 
 
 class _Null:

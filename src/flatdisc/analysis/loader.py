@@ -25,6 +25,7 @@ import sympy as sp
 
 from ..errors import ConfigError
 from ..model.config import _declare, _Reader, read_header, read_toml
+from ..model.system import ContinuousSystem
 from .discrete import DiscreteSystem
 
 
@@ -72,3 +73,42 @@ def discrete_from_dict(data: Mapping[str, Any], *, source: str = "config") -> Di
         )
     system = DiscreteSystem(x, u, f, params, name=name, scheme=None, operating_point=op)
     return DiscreteProblem(system, candidate, source)
+
+
+@dataclass(frozen=True)
+class OriginalProblem:
+    """The parts of a continuous config that the Euler/RK4 map of the *original* system
+    x' = f(x, u) needs: the system and the step h. No certificate and no flat outputs."""
+
+    name: str
+    source: str
+    system: ContinuousSystem
+    h: float | sp.Symbol
+
+
+def original_from_dict(data: Mapping[str, Any], *, source: str = "config") -> OriginalProblem:
+    """Read [parameters], [system] and the step h of [discretization] (h = "symbolic" in
+    [parameters] keeps it symbolic); [linearization] and the experiment sections are not read."""
+    root = _Reader(source, data)
+    taken: dict[str, sp.Symbol] = {}
+    name, params, h_symbol = read_header(root, taken)
+    sys_t = root.table("system")
+    assert sys_t is not None
+    x = _declare(sys_t, "states", sys_t.str_list("states"), taken)
+    u = _declare(sys_t, "inputs", sys_t.str_list("inputs"), taken)
+    if not x or not u:
+        raise ConfigError(f"{source}: [system] needs at least one state and one input")
+    f = sys_t.exprs("dynamics", {s.name: s for s in (*x, *u, *params)}, length=len(x))
+    op = sys_t.numbers("operating_point", default=None)
+    if op is not None and len(op) < len(x):
+        raise ConfigError(f"{sys_t.where('operating_point')}: has {len(op)} entries, expected at least {len(x)}")
+    h: float | sp.Symbol
+    if h_symbol is not None:
+        h = h_symbol
+    else:
+        disc = root.table("discretization", required=False)
+        if disc is None or "h" not in disc.data:
+            raise ConfigError(f"{source}: [discretization] h is needed to discretize the original system")
+        h = disc.number("h", positive=True)
+    system = ContinuousSystem(x, u, f, params, tuple(op) if op is not None else None, name=name)
+    return OriginalProblem(name, source, system, h)

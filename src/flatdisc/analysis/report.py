@@ -13,7 +13,7 @@ taken from its construction (L_h·Φ), and in both cases checked by the rank tes
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,9 +27,15 @@ from .construction import construct_flat_output
 from .discrete import DiscreteSystem
 from .flat_output import check_continuous_flat_output, check_discrete_flat_output
 from .forward_flatness import forward_flatness
-from .loader import discrete_from_dict, is_discrete, read_toml
+from .loader import OriginalProblem, discrete_from_dict, is_discrete, original_from_dict, read_toml
 from .schemes import SCHEMES, SYSTEMS, discretize_problem, printable_map
 from .step_certificate import step_certificate
+
+Say = Callable[[str], None]
+
+
+def _quiet(message: str) -> None:
+    """No progress output."""
 
 
 def analyze_file(
@@ -40,8 +46,11 @@ def analyze_file(
     seed: int = 0,
     candidate: Sequence[str] | None = None,
     precision: int | None = None,
+    progress: Say | None = None,
 ) -> dict[str, Any]:
-    """The report of ``flatdisc analyze`` for a config file."""
+    """The report of ``flatdisc analyze`` for a config file; ``seconds`` is the whole
+    call's wall time (reading, verifying, discretizing, testing, checking)."""
+    t0 = time.perf_counter()
     data, source = read_toml(path)
     if is_discrete(data):
         if scheme is not None or system is not None:
@@ -50,16 +59,58 @@ def analyze_file(
             )
         dp = discrete_from_dict(data, source=source)
         cand = _parse_candidate(candidate, dp.system, source) if candidate else dp.candidate
-        return analyze_discrete(dp.system, seed=seed, candidate=cand, precision=precision)
-    problem = from_dict(data, source=source)
-    return analyze_problem(
-        problem, scheme=scheme or "flat", system=system, seed=seed, candidate=candidate, precision=precision
-    )
+        report = analyze_discrete(dp.system, seed=seed, candidate=cand, precision=precision, progress=progress)
+    elif system == "original" and scheme in ("euler", "rk4"):
+        # the map of x' = f(x, u) needs neither a certificate nor flat outputs
+        report = analyze_original(
+            original_from_dict(data, source=source),
+            scheme=scheme,
+            seed=seed,
+            candidate=candidate,
+            precision=precision,
+            progress=progress,
+        )
+    else:
+        problem = from_dict(data, source=source)
+        report = analyze_problem(
+            problem,
+            scheme=scheme or "flat",
+            system=system,
+            seed=seed,
+            candidate=candidate,
+            precision=precision,
+            progress=progress,
+        )
+    report["seconds"] = round(time.perf_counter() - t0, 4)
+    return report
 
 
 def _parse_candidate(texts: Sequence[str], system: DiscreteSystem, source: str) -> tuple[sp.Expr, ...]:
     syms = {s.name: s for s in (*system.states, *system.inputs, *system.parameters)}
     return tuple(parse_expression(t, syms, where=f"{source}: --candidate[{i}]") for i, t in enumerate(texts))
+
+
+def analyze_original(
+    problem: OriginalProblem,
+    *,
+    scheme: str = "euler",
+    seed: int = 0,
+    candidate: Sequence[str] | None = None,
+    precision: int | None = None,
+    progress: Say | None = None,
+) -> dict[str, Any]:
+    """The Euler or RK4 map of the original system x' = f(x, u), analysed without a certificate."""
+    if scheme not in ("euler", "rk4"):
+        raise ConfigError(f"--system original needs --scheme euler or rk4, got {scheme!r}")
+    t0 = time.perf_counter()
+    ds = discretize_problem(problem, scheme, system="original")  # type: ignore[arg-type]
+    build = time.perf_counter() - t0
+    cand = _parse_candidate(candidate, ds, problem.source) if candidate else None
+    report = analyze_discrete(ds, seed=seed, candidate=cand, precision=precision, step=problem.h, progress=progress)
+    report["system"] = "original"
+    report["seconds_discretize"] = round(build, 4)
+    report["seconds"] = round(time.perf_counter() - t0, 4)
+    return report
 
 
 def analyze_problem(
@@ -70,8 +121,10 @@ def analyze_problem(
     seed: int = 0,
     candidate: Sequence[str] | None = None,
     precision: int | None = None,
+    progress: Say | None = None,
 ) -> dict[str, Any]:
     """Discretize a continuous problem with ``scheme`` and analyse the result."""
+    say = progress or _quiet
     if scheme not in SCHEMES:
         raise ConfigError(f"unknown scheme {scheme!r} (use {', '.join(SCHEMES)})")
     if system is not None and system not in SYSTEMS:
@@ -81,18 +134,22 @@ def analyze_problem(
             "the flat scheme discretizes the extended system through Φ; --system original needs euler or rk4"
         )
     t0 = time.perf_counter()
+    say("verifying the certificate")
     vc = verify(problem.system, problem.certificate)
+    say(f"discretizing ({scheme})")
     ds = discretize_problem(problem, scheme, system=system, vc=vc)
     build = time.perf_counter() - t0
     cand = _parse_candidate(candidate, ds, problem.source) if candidate else None
-    report = analyze_discrete(ds, seed=seed, candidate=cand, precision=precision, step=problem.h)
+    report = analyze_discrete(ds, seed=seed, candidate=cand, precision=precision, step=problem.h, progress=progress)
     report["system"] = None if scheme == "flat" else (system or "extended")
     report["seconds_discretize"] = round(build, 4)
     # the continuous counterpart: the certificate's flat outputs on the original model
     outs = [e for e in vc.flat_outputs]
     if all(e.free_symbols <= set(problem.system.states) | set(problem.system.parameters) for e in outs):
-        check = check_continuous_flat_output(problem.system, outs, seed=seed)
+        say("rank test of the flat outputs on the continuous model")
+        check = check_continuous_flat_output(problem.system, outs, seed=seed, precision=precision)
         report["continuous_flat_output_check"] = check.as_dict()
+    report["seconds"] = round(time.perf_counter() - t0, 4)
     return report
 
 
@@ -103,10 +160,13 @@ def analyze_discrete(
     candidate: Sequence[sp.Expr] | None = None,
     precision: int | None = None,
     step: float | sp.Symbol | None = None,
+    progress: Say | None = None,
 ) -> dict[str, Any]:
     """Analyse x⁺ = f(x, u): the test, the all-h certificate, a flat output."""
+    say = progress or _quiet
     t0 = time.perf_counter()
-    test = forward_flatness(ds, seed=seed, precision=precision)
+    say(f"forward-flatness test ({ds.n} states, {ds.m} inputs)")
+    test = forward_flatness(ds, seed=seed, precision=precision, progress=progress)
     report: dict[str, Any] = {
         "name": ds.name,
         "scheme": ds.scheme,
@@ -125,29 +185,83 @@ def analyze_discrete(
         cert = step_certificate(ds, h, seed=seed)
         report["all_h_certificate"] = None if cert is None else cert.as_dict()
     output, source = None, None
-    if test.static_feedback_linearizable:
+    if ds.known_flat_output is not None:
+        # guaranteed by the construction of the scheme: no straightening needed
+        output, source = ds.known_flat_output, "the scheme's construction: L_h·Φ (flat outputs of z⁺ = A_h z + B_h v)"
+    elif test.static_feedback_linearizable:
         values = {p: sp.Rational(repr(float(v))) for p, v in ds.parameters.items() if v is not None}
         built = construct_flat_output(ds, test.dimensions, values)
         if built is not None:
             output, source = built.output, "constructed by straightening the distributions D_k (Frobenius)"
             report["construction"] = built.as_dict()
-    if output is None and test.flat and ds.known_flat_output is not None:
-        output, source = ds.known_flat_output, "the scheme's construction: L_h·Φ (flat outputs of z⁺ = A_h z + B_h v)"
     if output is not None:
-        check = check_discrete_flat_output(ds, output, seed=seed)
+        say("rank test of the flat output")
+        check = check_discrete_flat_output(ds, output, seed=seed, precision=precision)
+        if not test.flat and not check.is_flat_output:
+            output = None  # the scheme's flat output failed along with the test: nothing to show
+    if output is not None:
         report["flat_output"] = [sp.sstr(e) for e in output]
         report["flat_output_source"] = source
         report["flat_output_check"] = check.as_dict()
     if candidate is not None:
-        report["candidate_check"] = check_discrete_flat_output(ds, candidate, seed=seed).as_dict()
+        say("rank test of the candidate")
+        report["candidate_check"] = check_discrete_flat_output(ds, candidate, seed=seed, precision=precision).as_dict()
+    report.update(_verdict(report, test))
     report["seconds"] = round(time.perf_counter() - t0, 4)
     return report
+
+
+def _verdict(report: dict[str, Any], test) -> dict[str, Any]:
+    """The one verdict of the report: "flat", "not flat" or "undecided".
+
+    A flat output that passes the rank test proves (generic) forward flatness, and the
+    constructed or scheme-given flat output of a flat verdict must pass it; where the test
+    and a check disagree after the precision escalation, or a decision stayed not
+    clear-cut, the report says "undecided" and gives the margins instead of a result."""
+    conflicts: list[str] = []
+    chk = report.get("flat_output_check")
+    if chk is not None and test.flat and not chk["is_flat_output"]:
+        conflicts.append(f"the flat output {tuple(chk['output'])} fails the rank test ({chk['reason']})")
+    if chk is not None and not test.flat and chk["is_flat_output"]:
+        conflicts.append(f"the flat output {tuple(chk['output'])} passes the rank test, so the system is flat")
+    cand = report.get("candidate_check")
+    if cand is not None and not test.flat and cand["is_flat_output"]:
+        conflicts.append(f"the candidate {tuple(cand['output'])} passes the rank test, so the system is flat")
+    unclear = []
+    if not test.clear_cut:
+        unclear.append(f"forward-flatness test: {_margin_text(test.ranks)}")
+    for key in ("flat_output_check", "candidate_check"):
+        c = report.get(key)
+        if c is not None and not c["decided"]:
+            unclear.append(f"{key.replace('_', ' ')}: {_margin_text(c['rank_margins'])}")
+    reasons = [*(f"contradiction: {c}" for c in conflicts), *(f"not clear-cut: {u}" for u in unclear)]
+    decided = "flat" if test.flat else "not flat"
+    if conflicts:
+        return {"verdict": "undecided", "flat": None, "undecided_reasons": reasons}
+    if not test.clear_cut:
+        proofs = [c for c in (chk, cand) if c is not None and c["decided"] and c["is_flat_output"]]
+        if proofs:
+            return {"verdict": "flat", "flat": True, "undecided_reasons": reasons}
+        return {"verdict": "undecided", "flat": None, "undecided_reasons": reasons}
+    # a check that was not clear-cut but agrees with a clear-cut test: the test decides
+    return {"verdict": decided, "undecided_reasons": reasons}
+
+
+def _margin_text(m: dict[str, Any]) -> str:
+    return (
+        f"{m.get('arithmetic', '')}: smallest kept singular value {m['smallest_kept_singular_value']:.1e}, "
+        f"largest dropped {m['largest_dropped_singular_value']:.1e}"
+    )
 
 
 def format_report(rep: dict[str, Any]) -> str:
     """Human-readable text of an analyze report."""
     t = rep["test"]
-    verdict = "difference flat (forward flat)" if rep["flat"] else "NOT difference flat (forward flat)"
+    verdict = {
+        "flat": "difference flat (forward flat)",
+        "not flat": "NOT difference flat (forward flat)",
+        "undecided": "UNDECIDED (the rank decisions disagree or are not clear-cut; see below)",
+    }[rep.get("verdict", "flat" if rep["flat"] else "not flat")]
     sfl = "static feedback linearizable" if rep["static_feedback_linearizable"] else "not static feedback linearizable"
     lines = [
         f"{rep['name']}: {rep['scheme'] or 'discrete system as given'}",
@@ -162,6 +276,8 @@ def format_report(rep: dict[str, Any]) -> str:
         lines.append("  parameters: " + ", ".join(f"{k} = {v}" for k, v in t["parameters"].items()))
     for note in t["notes"]:
         lines.append(f"  note: {note}")
+    for reason in rep.get("undecided_reasons", []):
+        lines.append(f"  {'undecided' if rep.get('verdict') == 'undecided' else 'note'}: {reason}")
     cert = rep.get("all_h_certificate")
     if cert:
         lines.append(f"  for all h: {cert['statement']}")
@@ -188,5 +304,5 @@ def format_report(rep: dict[str, Any]) -> str:
             f"  continuous model, flat outputs ({', '.join(c['output'])}): "
             f"{'pass' if c['is_flat_output'] else 'FAIL'} the rank test ({c['reason']})"
         )
-    lines.append(f"  time: {rep['seconds']:.2f} s")
+    lines.append(f"  time: {rep['seconds']:.2f} s (the whole analysis)")
     return "\n".join(lines)

@@ -30,12 +30,14 @@ from ..scheme.inverse import solve_closed_form
 from ..scheme.linear_scheme import discretize_linear
 from .discrete import DiscreteSystem, Evaluator, symbolic_evaluator
 from .generic import Backend
+from .loader import OriginalProblem
 from .symbolic_linear import symbolic_flat_output_rows, symbolic_linear_scheme
 
 SCHEMES = ("euler", "rk4", "flat")
 SYSTEMS = ("original", "extended")
 
 MAX_PRINTED_OPS = 4000
+MAX_INVERSE_OPS = 400
 
 
 def _step_value(h: sp.Expr, values: Mapping[sp.Symbol, sp.Expr]) -> sp.Expr:
@@ -161,11 +163,13 @@ def flat_system(
         if closed is not None:
             zsub = dict(zip(z, znext, strict=True))
             exprs = tuple(e.subs(zsub, simultaneous=True) for e in closed.solution)
-            if not Ah.det() == 0:
+            if not Ah.det() == 0 and sum(sp.count_ops(e) for e in closed.solution) <= MAX_INVERSE_OPS:
+                # used only by the construction by straightening; cancel, not simplify
+                # (sp.simplify of a trigonometric Φ⁻¹ can take minutes)
                 # x = F_h(·, v*)⁻¹(x⁺) = Φ⁻¹(A_h⁻¹(Φ(x⁺) − B_h v*)) with v* = 0
                 zprev = Ah.inv() * sp.Matrix(vc.phi)
                 inverse = tuple(
-                    sp.simplify(e.subs(dict(zip(z, zprev, strict=True)), simultaneous=True)) for e in closed.solution
+                    sp.cancel(e.subs(dict(zip(z, zprev, strict=True)), simultaneous=True)) for e in closed.solution
                 )
                 inverse_inputs = tuple(sp.Integer(0) for _ in v)
     phi = [sp.sympify(p) for p in vc.phi]  # safe: SymPy objects or numbers, never user strings
@@ -244,7 +248,7 @@ def _map_text(dmap: DiscretizationMap) -> str:
 
 
 def discretize_problem(
-    problem: Problem,
+    problem: Problem | OriginalProblem,
     scheme: str = "flat",
     *,
     system: str | None = None,
@@ -269,6 +273,8 @@ def discretize_problem(
     cs: ContinuousSystem = problem.system
     op = cs.operating_point
     if scheme == "flat" or which == "extended":
+        if not isinstance(problem, Problem):
+            raise ConfigError(f"{problem.source}: the {scheme} scheme of the {which} system needs a certificate")
         vc = vc or verify(cs, problem.certificate)
     if scheme == "flat":
         return flat_system(vc, problem.map, hs, name=problem.name, operating_point=op)  # type: ignore[arg-type]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 
@@ -38,8 +39,29 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def process_seconds(fallback_start: float) -> float:
+    """Wall seconds since this process started (interpreter start-up and imports
+    included), from /proc where there is one; else since ``fallback_start`` (perf_counter)."""
+    try:
+        import os
+
+        with open("/proc/self/stat", encoding="ascii") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        with open("/proc/uptime", encoding="ascii") as fh:
+            uptime = float(fh.read().split()[0])
+        started = int(fields[19]) / os.sysconf("SC_CLK_TCK")
+        elapsed = uptime - started
+        if elapsed >= 0:
+            return elapsed
+    except (OSError, ValueError, IndexError):
+        pass
+    return time.perf_counter() - fallback_start
+
+
 def run(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
     from ..analysis.report import analyze_file, format_report
+    from ..certificate.derive import StderrProgress
     from ..errors import ConfigError
 
     if args.seed < 0:
@@ -53,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         candidate=args.candidate,
         precision=args.precision,
+        progress=StderrProgress("analyze"),
     )
+    report["seconds"] = round(process_seconds(t0), 4)  # the whole command's, start-up included
     print(json.dumps(report, indent=2, ensure_ascii=False) if args.json else format_report(report))
     return 0

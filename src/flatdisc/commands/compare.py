@@ -25,6 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import sympy as sp
 
+    from ..certificate.derive import StderrProgress
     from ..errors import ConfigError
     from ..examples_path import bundled_example
     from ..experiment import prepare
@@ -34,23 +35,29 @@ def run(args: argparse.Namespace) -> int:
     from ..results.progress import Progress
     from ..studies.compare import compare, total_ticks
     from ..studies.verdicts import scheme_verdicts
+    from .analyze import process_seconds
 
     if not 2 <= args.levels <= 10:
         raise ConfigError(f"--levels must lie in [2, 10] (each level halves h and doubles the work), got {args.levels}")
     t0 = time.perf_counter()
     problem = load(args.config if args.config is not None else bundled_example("seed"))
+    say = StderrProgress("compare")
+    say("verifying the certificate and building the models")
     vc, model, _, _ = prepare(problem, allow_unstable=True)
-    verdicts = scheme_verdicts(problem, vc)
+    verdicts = scheme_verdicts(problem, vc, progress=say)
     bar = Progress(total_ticks(args.levels, True), "compare")
+    if bar.enabled:
+        say = StderrProgress("compare", delay=float("inf"))  # the bar is shown instead of lines
+        verdicts = scheme_verdicts(problem, vc, progress=say)
     try:
-        results = compare(problem, vc, model, levels=args.levels, verdicts=verdicts, progress=bar)
+        results = compare(problem, vc, model, levels=args.levels, verdicts=verdicts, progress=bar, say=say)
     finally:
         bar.close()
     meta = {
         "h": problem.h,
         "levels": args.levels,
         "horizon": problem.simulation.horizon,
-        "seconds": time.perf_counter() - t0,
+        "seconds": process_seconds(t0),  # the whole command's, start-up included
     }
     flat_names = [sp.sstr(e) for e in vc.flat_outputs]
     data = write_comparison(args.out, problem.name, results, meta, flat_names)

@@ -154,6 +154,7 @@ def convergence(
     hs: np.ndarray,
     results: dict[str, SchemeResult],
     tick: Callable[[], None],
+    say: Callable[[str], None] | None = None,
 ) -> None:
     """Fill ``errors`` and ``order`` of each scheme (see the module docstring)."""
     sim = problem.simulation
@@ -162,6 +163,8 @@ def convergence(
     guess = np.array([*sim.initial_state, *sim.initial_compensator])
     for h in hs:
         steps = int(round(horizon / h))
+        if say is not None:
+            say(f"global error at h = {h:g} ({steps} steps, reference solution and {len(SCHEMES)} schemes)")
         times = h * np.arange(steps + 1)
         zc, vc_nom = continuous_nominal(problem.reference, problem.time, vc.structure, times)
         v = vc_nom[:steps]
@@ -202,12 +205,15 @@ def tracking(
     base: DiscreteModel,
     results: dict[str, SchemeResult],
     tick: Callable[[], None],
+    say: Callable[[str], None] | None = None,
 ) -> None:
     """The closed loop with each scheme as the controller's model."""
     sim = problem.simulation
     steps = int(round(sim.horizon / problem.h))
     plant = Plant(problem.system, method=sim.method, rtol=sim.rtol, atol=sim.atol)
     for name, dmap, _ in SCHEMES:
+        if say is not None:
+            say(f"closed loop with {name} as the controller's model")
         res = results[name]
         model = _scheme_model(base, name, dmap, problem.h)
         lin = model.linear
@@ -257,8 +263,10 @@ def compare(
     levels: int = 5,
     verdicts: Callable[[str], tuple[bool | None, dict[str, Any]]] | None = None,
     progress: Callable[[int], None] | None = None,
+    say: Callable[[str], None] | None = None,
 ) -> dict[str, SchemeResult]:
-    """The whole study; ``verdicts(scheme)`` gives each scheme's difference-flatness verdict."""
+    """The whole study; ``verdicts(scheme)`` gives each scheme's difference-flatness verdict;
+    ``say`` receives one progress line per stage."""
     if problem.reference is None or problem.simulation is None or problem.controller is None:
         raise ConfigError(f"{problem.source}: `flatdisc compare` needs [reference], [controller] and [simulation]")
     if levels < 2:
@@ -277,8 +285,10 @@ def compare(
         for name in results:
             results[name].flat, results[name].flat_detail = verdicts(name)
             tick()
-    convergence(problem, vc, base, hs, results, tick)
-    tracking(problem, vc, copy.copy(base), results, tick)
+    convergence(problem, vc, base, hs, results, tick, say)
+    tracking(problem, vc, copy.copy(base), results, tick, say)
+    if say is not None:
+        say("cost per step")
     step_cost(base, problem.h, results)
     return results
 

@@ -14,9 +14,10 @@ from .compare import SCHEMES
 
 
 def scheme_verdicts(
-    problem: Problem, vc: VerifiedCertificate, *, seed: int = 0
+    problem: Problem, vc: VerifiedCertificate, *, seed: int = 0, progress: Callable[[str], None] | None = None
 ) -> Callable[[str], tuple[bool | None, dict[str, Any]]]:
-    """A function scheme name → (forward flat?, the test's certificate)."""
+    """A function scheme name → (forward flat?, the test's certificate); None where the
+    rank decisions stayed not clear-cut after the precision escalation (undecided)."""
     maps = {name: dmap for name, dmap, _ in SCHEMES}
 
     def verdict(name: str) -> tuple[bool | None, dict[str, Any]]:
@@ -24,12 +25,17 @@ def scheme_verdicts(
             ds = discretize_problem(dataclasses.replace(problem, map=maps[name]), "flat", vc=vc)
         else:
             ds = discretize_problem(problem, name, system="extended", vc=vc)
-        test = forward_flatness(ds, seed=seed)
-        return test.flat, {
+        if progress is not None:
+            progress(f"difference-flatness test of {name}")
+        test = forward_flatness(ds, seed=seed, progress=progress)
+        return (test.flat if test.clear_cut else None), {
             "static_feedback_linearizable": test.static_feedback_linearizable,
             "dimensions": list(test.dimensions),
             "seed": test.seed,
             "decision": "generic rank at a random rational point",
+            "arithmetic": test.ranks["arithmetic"],
+            "clear_cut": test.clear_cut,
+            "notes": list(test.notes),
         }
 
     return verdict
