@@ -122,44 +122,69 @@ class _Algebra:
     denominators; sin and cos of integer combinations of angles are expanded into the pairs.
     """
 
-    def __init__(self, taken: set[str]) -> None:
+    def __init__(self, taken: set[str], basis: Sequence[sp.Expr] = ()) -> None:
         self.taken = taken
-        self.pairs: dict[sp.Symbol, tuple[sp.Symbol, sp.Symbol]] = {}
+        # basis angle (an integer combination of state angles) -> (S, C)
+        self.pairs: dict[sp.Expr, tuple[sp.Symbol, sp.Symbol]] = {}
+        for b in basis:
+            self._add(b)
+
+    def _add(self, angle: sp.Expr) -> None:
+        s, c = _fresh(f"S_{len(self.pairs)}_", self.taken, 2)
+        self.pairs[angle] = (s, c)
+
+    def angles(self) -> set[sp.Symbol]:
+        """The state angles the basis spans."""
+        return set().union(*(b.free_symbols for b in self.pairs)) if self.pairs else set()
 
     def register(self, exprs: Sequence[sp.Expr], states: Sequence[sp.Symbol]) -> None:
-        """Make a pair (S_θ, C_θ) for each state θ that appears in a trig function's argument."""
+        """Make a pair (S_θ, C_θ) for each state θ in a trig function's argument that the basis
+        does not span yet."""
         st = set(states)
         for e in exprs:
             for a in e.atoms(*_TRIG):
                 for theta in sorted(a.args[0].free_symbols & st, key=str):
-                    if theta not in self.pairs:
-                        s, c = _fresh(f"S_{theta}_", self.taken, 2)
-                        self.pairs[theta] = (s, c)
+                    if theta not in self.angles():
+                        self._add(theta)
 
-    def _linear(self, arg: sp.Expr) -> bool:
-        """arg = Σ k_i θ_i + const with integer k_i over registered angles."""
-        if not arg.free_symbols or not arg.free_symbols <= set(self.pairs):
-            return False
+    def _coefficients(self, arg: sp.Expr) -> tuple[list[int], sp.Expr] | None:
+        """arg = Σ k_b b + const over the basis angles b with integers k_b: (k, const), or None."""
+        angles = sorted(self.angles(), key=str)
+        if not arg.free_symbols or not arg.free_symbols <= set(angles):
+            return None
         try:
-            p = sp.Poly(arg, *sorted(arg.free_symbols, key=str))
+            p = sp.Poly(arg, *angles)
         except sp.PolynomialError:
-            return False
-        return p.total_degree() <= 1 and all(c.is_integer for mon, c in p.terms() if sum(mon) == 1)
+            return None
+        if p.total_degree() > 1:
+            return None
+        const = arg - sum(sp.diff(arg, t) * t for t in angles)
+        basis = list(self.pairs)
+        Bm = sp.Matrix([[sp.diff(b, t) for t in angles] for b in basis])  # rows: basis angles
+        target = sp.Matrix([[sp.diff(arg, t) for t in angles]])
+        if Bm.rows != Bm.cols:
+            return None
+        k = target * Bm.inv()
+        if not all(x.is_integer for x in k):
+            return None
+        return [int(x) for x in k], const
 
     def to_alg(self, expr: sp.Expr) -> sp.Expr:
         """expr with sin/cos/tan/… of angle combinations written in the pairs (S, C)."""
         if not self.pairs:
             return expr
         repl = {}
+        dummies = [sp.Dummy("b") for _ in self.pairs]
+        back = {sp.sin(d): p[0] for d, p in zip(dummies, self.pairs.values(), strict=True)}
+        back.update({sp.cos(d): p[1] for d, p in zip(dummies, self.pairs.values(), strict=True)})
         for a in expr.atoms(*_TRIG):
-            arg = a.args[0]
-            if not self._linear(arg):
+            got = self._coefficients(a.args[0])
+            if got is None:
                 continue
-            s = sp.expand_trig(sp.sin(arg))
-            c = sp.expand_trig(sp.cos(arg))
-            back = {sp.sin(t): p[0] for t, p in self.pairs.items()}
-            back.update({sp.cos(t): p[1] for t, p in self.pairs.items()})
-            s, c = s.xreplace(back), c.xreplace(back)
+            k, const = got
+            arg = sum((kb * d for kb, d in zip(k, dummies, strict=True)), const)
+            s = sp.expand_trig(sp.sin(arg)).xreplace(back)
+            c = sp.expand_trig(sp.cos(arg)).xreplace(back)
             repl[a] = {sp.sin: s, sp.cos: c, sp.tan: s / c, sp.cot: c / s, sp.sec: 1 / c, sp.csc: 1 / s}[a.func]
         return expr.xreplace(repl) if repl else expr
 
@@ -288,8 +313,12 @@ class _Algebra:
         states = set(field)
         pairsyms = {x: t for t, p in self.pairs.items() for x in p}
         used = [x for x in expr.free_symbols if x in states or x in pairsyms]
-        need = {x for x in used if x in states} | {pairsyms[x] for x in used if x in pairsyms}
-        need &= states
+        need = {x for x in used if x in states}
+        for x in used:
+            if x in pairsyms:
+                need |= pairsyms[x].free_symbols
+        if not need <= states:
+            return None
         exprs = [expr] + [field[x] for x in sorted(need, key=str)]
         masks: dict[sp.Expr, sp.Dummy] = {}
         for e in exprs:
@@ -301,7 +330,7 @@ class _Algebra:
                 masks.setdefault(a, sp.Dummy("a"))
         exprs = [e.xreplace(masks) for e in exprs]
         syms = set().union(*(e.free_symbols for e in exprs))
-        syms |= {x for t in need if t in self.pairs for x in self.pairs[t]}
+        syms |= {x for t, p in self.pairs.items() if set(p) & syms for x in p}
         gens = self._gens(syms)
         try:
             K, elems = sfield(exprs, *gens)
@@ -316,11 +345,17 @@ class _Algebra:
         for x, fx in rate.items():
             if x in index:
                 total += e.diff(index[x]) * fx
-            if x in self.pairs:
-                s, c = self.pairs[x]
-                ds = e.diff(index[s]) if s in index else K.zero
-                dc = e.diff(index[c]) if c in index else K.zero
-                total += (ds * (index[c] if c in index else K(c)) - dc * (index[s] if s in index else K(s))) * fx
+        for t, (s, c) in self.pairs.items():
+            if s not in index or c not in index:
+                continue
+            ds, dc = e.diff(index[s]), e.diff(index[c])
+            if not ds and not dc:
+                continue
+            # the basis angle's rate: Σ k_i θ_i'
+            tr = K.zero
+            for th in t.free_symbols:
+                tr += int(sp.diff(t, th)) * rate[th]
+            total += (ds * index[c] - dc * index[s]) * tr
         out = self._normal(total, gens)
         return out.xreplace({d: a for a, d in masks.items()}) if masks else out
 
@@ -334,19 +369,24 @@ class _Algebra:
             if expr.has(s):
                 total += sp.diff(expr, s) * f
         for t, (s, c) in self.pairs.items():
-            if t in field and (expr.has(s) or expr.has(c)):
-                total += (sp.diff(expr, s) * c - sp.diff(expr, c) * s) * field[t]
+            if t.free_symbols <= set(field) and (expr.has(s) or expr.has(c)):
+                rate = sum((sp.diff(t, th) * field[th] for th in t.free_symbols), sp.Integer(0))
+                total += (sp.diff(expr, s) * c - sp.diff(expr, c) * s) * rate
         return self.reduce(total)
 
     def point(self, symbols: Sequence[sp.Symbol], rng: random.Random) -> dict[sp.Symbol, sp.Expr]:
         """A random point with S_θ = sin θ, C_θ = cos θ consistent with θ."""
         pairsyms = {x for p in self.pairs.values() for x in p}
         base = [s for s in symbols if s not in pairsyms]
-        needed = set(base) | {t for t, p in self.pairs.items() if set(p) & set(symbols)}
+        needed = set(base)
+        for t, p in self.pairs.items():
+            if set(p) & set(symbols):
+                needed |= t.free_symbols
         pt = random_point(sorted(needed, key=str), rng)
         for t, (s, c) in self.pairs.items():
-            if t in pt:
-                pt[s], pt[c] = sp.sin(pt[t]), sp.cos(pt[t])
+            if t.free_symbols <= set(pt):
+                val = t.xreplace(pt)
+                pt[s], pt[c] = sp.sin(val), sp.cos(val)
         return pt
 
     def rank(self, M: sp.Matrix, rng: random.Random) -> int:
@@ -419,9 +459,11 @@ def derive(
     if key in _CACHE:
         return _CACHE[key]
     say = progress or _quiet
-    if _is_affine(system.dynamics, system.inputs):
-        result = _extend(system, phi, (), seed, compensator_name, input_name, say)
-    else:
+    affine = _is_affine(system.dynamics, system.inputs)
+
+    def attempt(basis: list[sp.Expr] | None) -> _Draft:
+        if affine:
+            return _extend(system, phi, (), seed, compensator_name, input_name, say, basis)
         # lazy extension first; then prolong candidate input sets in advance, smallest first
         candidates: list[tuple[int, ...] | None] = [None]
         if m <= 3:
@@ -431,16 +473,43 @@ def derive(
         errors: list[str] = []
         for cand in candidates:
             try:
-                result = _extend(system, phi, cand, seed, compensator_name, input_name, say)
-                break
+                return _extend(system, phi, cand, seed, compensator_name, input_name, say, basis)
             except FlatnessError as exc:
                 errors.append(str(exc))
                 what = (
                     "lazy extension" if cand is None else "prolonging " + ", ".join(str(system.inputs[j]) for j in cand)
                 )
                 say(f"{what} failed; trying the next candidate")
-        else:
-            raise FlatnessError(errors[-1])
+        raise FlatnessError(errors[-1])
+
+    # each choice of angle variables (e.g. θ₁ and θ₀ − θ₁ for the trailer) gives the same
+    # certificate in another form; the most compact one is kept
+    drafts: list[_Draft] = []
+    error: FlatnessError | None = None
+    bases = _angle_bases(system, phi)
+    # combinations such as θ₀ − θ₁ as variables first (far more compact); the state angles
+    # themselves only when no such choice succeeds
+    for basis in [*bases[1:], bases[0]]:
+        if basis is None and drafts:
+            break
+        if basis is not None:
+            say(f"angle variables {', '.join(map(str, basis))}")
+        try:
+            drafts.append(attempt(basis))
+        except FlatnessError as exc:
+            error = error or exc
+            if not drafts:
+                break  # the first choice decides flatness; the others only change the form
+    if not drafts:
+        assert error is not None
+        raise error
+    best = min(drafts, key=lambda d: d.size)
+    say(
+        f"verifying the certificate (chains {best.chains}, {len(best.certificate.compensator_states)} compensator state(s))"
+    )
+    vc = verify(system, best.certificate, seed=seed)
+    say("verified")
+    result = Derivation(vc, best.chains, len(best.certificate.compensator_states), best.D, best.steps)
     _CACHE[key] = result
     return result
 
@@ -453,12 +522,14 @@ def _extend(
     compensator_name: str,
     input_name: str,
     say: Progress,
-) -> Derivation:
-    """One run of the dynamic-extension loop; ``initial``: inputs prolonged before it starts."""
+    basis: list[sp.Expr] | None = None,
+) -> _Draft:
+    """One run of the dynamic-extension loop; ``initial``: inputs prolonged before it starts,
+    ``basis``: the angle variables of the trig algebra (default: the state angles)."""
     n, m = system.n, system.m
     rng = random.Random(seed)
     taken = {str(s) for s in (*system.states, *system.inputs, *system.parameters)}
-    alg = _Algebra(taken)
+    alg = _Algebra(taken, basis or ())
     states = list(system.states)
     alg.register([*system.dynamics, *phi], states)
     comp: list[sp.Symbol] = []
@@ -610,11 +681,57 @@ def _extend(
     for old_s, new_s in sorted(rename.items(), key=lambda kv: -len(str(kv[0]))):
         steps = [t.replace(str(old_s), str(new_s)) for t in steps]
     cert = Certificate(tuple(names), tuple(v), g_f, psi_f, tuple(coords_f))
-    say(f"verifying the certificate (chains {tuple(rho)}, {r} compensator state(s))")
-    vc = verify(system, cert, seed=seed)
-    say("verified")
     steps.append(f"decoupling matrix {D.tolist()} invertible; chains {tuple(rho)}")
-    return Derivation(vc, tuple(rho), r, D, tuple(steps))
+    size = sum(sp.count_ops(e) for e in (*g_f, *psi_f, *coords_f))
+    say(f"certificate found: chains {tuple(rho)}, {r} compensator state(s), {size} operations")
+    return _Draft(cert, tuple(rho), D, tuple(steps), size)
+
+
+@dataclass(frozen=True)
+class _Draft:
+    """A certificate found by one run of the loop, before verification."""
+
+    certificate: Certificate
+    chains: tuple[int, ...]
+    D: sp.Matrix
+    steps: tuple[str, ...]
+    size: int
+
+
+def _angle_bases(system: ContinuousSystem, phi: Sequence[sp.Expr]) -> list[list[sp.Expr] | None]:
+    """Candidate angle variables: None (the state angles themselves) and, when the trig
+    arguments include combinations such as θ₀ − θ₁, every unimodular choice among them."""
+    states = set(system.states)
+    forms: list[sp.Expr] = []
+    for e in (*system.dynamics, *phi):
+        for a in e.atoms(*_TRIG):
+            arg = a.args[0]
+            if not arg.free_symbols or not arg.free_symbols <= states:
+                continue
+            try:
+                p = sp.Poly(arg, *sorted(arg.free_symbols, key=str))
+            except sp.PolynomialError:
+                continue
+            if p.total_degree() != 1:
+                continue
+            lin = sum((sp.diff(arg, t) * t for t in arg.free_symbols), sp.Integer(0))
+            if not all(sp.diff(arg, t).is_integer for t in arg.free_symbols):
+                continue
+            first = sp.diff(lin, sorted(lin.free_symbols, key=str)[0])
+            lin = sp.expand(-lin if first < 0 else lin)
+            if lin not in forms:
+                forms.append(lin)
+    angles = sorted(set().union(*(f.free_symbols for f in forms)) if forms else set(), key=str)
+    out: list[list[sp.Expr] | None] = [None]
+    if len(forms) <= len(angles) or not 1 < len(angles) <= 3 or len(forms) > 6:
+        return out
+    for B in itertools.combinations(forms, len(angles)):
+        if set(B) == set(angles):
+            continue
+        M = sp.Matrix([[sp.diff(b, t) for t in angles] for b in B])
+        if abs(M.det()) == 1:
+            out.append(list(B))
+    return out
 
 
 def _compress_affine(
