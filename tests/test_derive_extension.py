@@ -126,5 +126,11 @@ def test_crane_and_trailer_from_flat_outputs(name, chains):
     raw, _ = read_toml(DATA / f"{name}_flat_outputs.toml")
     problem = from_dict(raw)
     assert problem.derived
-    r = len(problem.certificate.compensator_states)
+    cert = problem.certificate
+    r = len(cert.compensator_states)
     assert r == 2 and sum(chains) == problem.system.n + r
+    vc = fd.verify(problem.system, cert)
+    assert vc.kappa == chains
+    if name == "trailer":
+        # the first compensator state is the car's speed; the steering angle is solved for
+        assert cert.feedback[0] == cert.compensator_states[0] and cert.feedback[1].has(sp.atan)
