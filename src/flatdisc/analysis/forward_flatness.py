@@ -124,9 +124,11 @@ class _Fibres:
         rng: np.random.Generator,
         log: RankLog,
         backend: Backend,
+        ev_float: Evaluator | None = None,
     ):
         self.ev, self.n, self.m, self.traj, self.rng, self.log = ev, n, m, traj, rng, log
         self.backend = backend
+        self.ev_float = ev_float  # a double-precision evaluator for the first Newton steps
         self.newton_tol = 1e-13 if backend.dps is None else 10.0 ** (-backend.dps + 6)
         self.split: list[tuple[np.ndarray, np.ndarray]] = []
         for p in traj:
@@ -145,6 +147,11 @@ class _Fibres:
         q[free] = free_values
         n, bk = self.n, self.backend
         scale = 1.0 + bk.maxabs(target)
+        if self.ev_float is not None:
+            # double-precision Newton first; the loop below then only polishes
+            qf = self._float_solve(np.array(target, dtype=float), np.array(q, dtype=float), piv)
+            if qf is not None:
+                q[piv] = bk.asarray(qf[piv])
         for _ in range(50):
             try:
                 val, J = self.ev(q[:n], q[n:])
@@ -162,6 +169,24 @@ class _Fibres:
                 return None
             q[piv] = q[piv] - dq
             if bk.maxabs(dq) > 1e3:
+                return None
+        return None
+
+    def _float_solve(self, target: np.ndarray, q: np.ndarray, piv: np.ndarray) -> np.ndarray | None:
+        n = self.n
+        for _ in range(40):
+            try:
+                val, J = self.ev_float(q[:n], q[n:])  # type: ignore[misc]
+                r = val - target
+                if not (np.isfinite(r).all() and np.isfinite(J).all()):
+                    return None
+                if np.abs(r).max() < 1e-13 * (1 + np.abs(target).max()):
+                    return q
+                dq = np.linalg.solve(J[:, piv], r)
+            except (FlatdiscError, ZeroDivisionError, FloatingPointError, ValueError, TypeError, np.linalg.LinAlgError):
+                return None
+            q[piv] = q[piv] - dq
+            if np.abs(dq).max() > 1e3:
                 return None
         return None
 
@@ -219,7 +244,7 @@ class FibreError(RefusalError):
 FIBRE_ATTEMPTS = 6
 
 
-def _dimensions(system, ev, rng, seed, point, traj, log, bk):
+def _dimensions(system, ev, rng, seed, point, traj, log, bk, ev_float=None):
     """dim D_1, dim D_2, … (stopping at n or where the sequence stalls) and dim S_{k−1};
     a base trajectory on which some fibre cannot be reached (Newton's method leaves the
     domain, or the fibre has no point near it) is replaced by another random one, up to
@@ -234,7 +259,9 @@ def _dimensions(system, ev, rng, seed, point, traj, log, bk):
                 continue
             if not all(bk.isfinite(p) for p in traj):
                 continue
-        fib = _Fibres(ev, n, m, traj, np.random.default_rng(seed if attempt == 1 else [seed, attempt]), log, bk)
+        fib = _Fibres(
+            ev, n, m, traj, np.random.default_rng(seed if attempt == 1 else [seed, attempt]), log, bk, ev_float
+        )
         top = n + 1
         dims: list[int] = []
         sdims: list[int] = []
@@ -358,7 +385,8 @@ def _run_in(system: DiscreteSystem, seed: int, bk: Backend) -> ForwardFlatness:
         )
     if rank_of(J, log, bk) < n:
         raise RefusalError(f"{system.name}: rank Df < n = {n} at the random point: f is not a submersion")
-    dims, sdims, fib, point, attempts = _dimensions(system, ev, rng, seed, point, traj, log, bk)
+    ev_float = system.evaluator(values, FLOAT) if bk.dps is not None else None
+    dims, sdims, fib, point, attempts = _dimensions(system, ev, rng, seed, point, traj, log, bk, ev_float)
     flat = dims[-1] == n
     deltas = [(0 if k == 0 else dims[k - 1]) + m for k in range(len(dims))]
     kernels = [d - s for d, s in zip(deltas, sdims, strict=True)]

@@ -157,7 +157,7 @@ def flat_system(
         znext = Ah * sp.Matrix(vc.phi) + Bh * sp.Matrix(v)
         try:
             rows, _ = symbolic_flat_output_rows(Ah, Bh)
-            known = tuple(sp.simplify(e) for e in rows * sp.Matrix(vc.phi))
+            known = tuple(sp.expand(e) for e in rows * sp.Matrix(vc.phi))  # simplify: seconds, same output
         except (ConfigError, ValueError, ZeroDivisionError):
             known = None
         if closed is not None:
@@ -192,6 +192,7 @@ def flat_system(
             inv_fn = sp.lambdify(z, [e.subs(subs) for e in closed.solution], modules=backend.modules(), cse=True)
         tol = 1e-14 if backend.dps is None else 10.0 ** (-backend.dps + 5)
         none = backend.asarray(np.zeros(0))
+        Phi_float = symbolic_evaluator(xi, (), phis, {}) if backend.dps is not None and inv_fn is None else None
 
         def phi_inverse(zn: np.ndarray, guess: np.ndarray) -> np.ndarray:
             if inv_fn is not None:
@@ -208,6 +209,15 @@ def flat_system(
                     raise RefusalError("the closed-form Φ⁻¹ is not finite here (outside the chart)")
                 return arr
             x = guess.copy()
+            if Phi_float is not None:
+                # double-precision Newton first; the extended-precision loop below then only
+                # polishes (quadratic convergence: two or three steps instead of many)
+                try:
+                    xf = _float_newton(Phi_float, np.array(zn, dtype=float), np.array(guess, dtype=float))
+                except (np.linalg.LinAlgError, FloatingPointError, ValueError, TypeError):
+                    xf = None
+                if xf is not None:
+                    x = backend.asarray(xf)
             for _ in range(60):
                 val, J = Phi(x, none)
                 r = val - zn
@@ -239,6 +249,20 @@ def flat_system(
         inverse_inputs=inverse_inputs,
         known_flat_output=known,
     )
+
+
+def _float_newton(Phi: Evaluator, zn: np.ndarray, x: np.ndarray) -> np.ndarray | None:
+    """Φ(x) = zn by Newton's method in double precision, or None where it does not converge."""
+    none = np.zeros(0)
+    for _ in range(40):
+        val, J = Phi(x, none)
+        r = val - zn
+        if not np.isfinite(r).all():
+            return None
+        if np.abs(r).max() < 1e-13 * (1 + np.abs(zn).max()):
+            return x
+        x = x - np.linalg.solve(J, r)
+    return None
 
 
 def _map_text(dmap: DiscretizationMap) -> str:
