@@ -236,12 +236,14 @@ def _verdict(report: dict[str, Any], test) -> dict[str, Any]:
             unclear.append(f"{key.replace('_', ' ')}: {_margin_text(c['rank_margins'])}")
     reasons = [*(f"contradiction: {c}" for c in conflicts), *(f"not clear-cut: {u}" for u in unclear)]
     decided = "flat" if test.flat else "not flat"
-    if conflicts:
-        return {"verdict": "undecided", "flat": None, "undecided_reasons": reasons}
     if not test.clear_cut:
+        # the test itself is not trustworthy here: a clear-cut passing rank test of a flat
+        # output decides (it proves flatness), anything else is undecided
         proofs = [c for c in (chk, cand) if c is not None and c["decided"] and c["is_flat_output"]]
         if proofs:
             return {"verdict": "flat", "flat": True, "undecided_reasons": reasons}
+        return {"verdict": "undecided", "flat": None, "undecided_reasons": reasons}
+    if conflicts:
         return {"verdict": "undecided", "flat": None, "undecided_reasons": reasons}
     # a check that was not clear-cut but agrees with a clear-cut test: the test decides
     return {"verdict": decided, "undecided_reasons": reasons}
