@@ -247,16 +247,19 @@ def c_sources(model: DiscreteModel, *, K: np.ndarray | None = None, title: str =
         "",
         "void flatdisc_phi(const double xi[], double z[])",
         "{",
+        "    (void)xi;  /* unused where the result is constant */",
         *body.block([f"z[{i}]" for i in range(n)], phi),
         "}",
         "",
         "void flatdisc_phi_jacobian(const double xi[], double J[])",
         "{",
+        "    (void)xi;  /* unused where the result is constant */",
         *body.block([f"J[{k}]" for k in range(n * n)], [e.xreplace(to_xi) for e in jac]),
         "}",
         "",
         "void flatdisc_flat_outputs(const double xi[], double y[])",
         "{",
+        "    (void)xi;  /* unused where the result is constant */",
         *body.block(
             [f"y[{i}]" for i in range(len(model.flat_fn.exprs))], [e.xreplace(to_xi) for e in model.flat_fn.exprs]
         ),
@@ -440,6 +443,8 @@ def c_sources(model: DiscreteModel, *, K: np.ndarray | None = None, title: str =
     c += [
         "int flatdisc_feedback(const double xi[], const double v[], double u[])",
         "{",
+        "    (void)xi;",
+        "    (void)v;",
         *([f"    double d[{len(dens)}];"] if dens else []),
         f"    double out[{nu}];",
         *body.block([f"d[{j}]" for j in range(len(dens))], [d.xreplace({**to_xi, **to_v}) for d in dens]),
