@@ -26,12 +26,30 @@ import numpy as np
 import sympy as sp
 from sympy.codegen.rewriting import create_expand_pow_optimization
 from sympy.printing.numpy import NumPyPrinter
+from sympy.printing.precedence import PRECEDENCE
 from sympy.printing.pycode import PythonCodePrinter
 
 MAX_PRODUCT_POWER = 16  # x**k for integer 2 ≤ |k| ≤ this is written as a product
 SCALAR_ERRORS = (ValueError, ZeroDivisionError, OverflowError, TypeError)
 
 _EXPAND_POW = create_expand_pow_optimization(MAX_PRODUCT_POWER)
+
+
+class _Product(sp.UnevaluatedExpr):
+    """SymPy's ``UnevaluatedExpr`` of a product x·x·…·x, declared commutative like its
+    factors, so that the printers write x⁻² as a denominator, ``v/(x*x)``, rather than as
+    the slower ``v*(x*x)**(-1)``. Its precedence is below that of a sum, so it is
+    parenthesized wherever it is an operand: SymPy's Mul printer compares the precedence
+    of a denominator with that of the whole product, which is a sum's for a negative one
+    (``-v/x**3`` would otherwise read ``-v/x*x*x``)."""
+
+    is_commutative = True
+    precedence = PRECEDENCE["Add"] - 1
+
+
+def _powers_as_products(e: sp.Expr) -> sp.Expr:
+    e = _EXPAND_POW(e)
+    return e.replace(lambda a: type(a) is sp.UnevaluatedExpr, lambda a: _Product(a.args[0]))
 
 
 def _is_compound_power(e: sp.Basic) -> bool:
@@ -58,11 +76,11 @@ def straight_line(
         # ``replace`` works bottom-up: p.base already has its own powers named
         if p.base not in names:
             names[p.base] = next(symbols)
-            out.append((names[p.base], _EXPAND_POW(p.base)))
+            out.append((names[p.base], _powers_as_products(p.base)))
         return sp.Pow(names[p.base], p.exp)
 
     def lower(e: sp.Expr) -> sp.Expr:
-        return _EXPAND_POW(e.replace(_is_compound_power, name_base))
+        return _powers_as_products(e.replace(_is_compound_power, name_base))
 
     for sym, e in repl:
         e = lower(e)  # may first append named bases
