@@ -211,3 +211,24 @@ def test_export_without_controller(diwold_problem, diwold_vc):
     files = c_sources(model)
     assert "FLATDISC_HAS_CONTROL 0" in files["flatdisc_model.h"]
     assert "flatdisc_control" not in files["flatdisc_model.c"]
+
+
+def test_expression_without_a_c99_form_is_a_config_error():
+    """|asin(tanh x1 / 2)| in Φ: SymPy's derivative (DΦ, used by the C Newton) has re/im
+    parts that C99 cannot write; the export refuses with one typed line, while the Python
+    model evaluates it (SymPy's lambdify) and equals SymPy."""
+    import sympy as sp
+
+    x1, x2 = fd.symbols(["x1", "x2"])
+    (u,), (v,) = fd.symbols(["u"]), fd.symbols(["v"])
+    H = sp.Abs(sp.asin(sp.tanh(x1) / 2))
+    z2 = x2 + H
+    system = fd.ContinuousSystem(
+        states=(x1, x2), inputs=(u,), dynamics=(z2, (2 + sp.sin(x1)) * u - sp.diff(H, x1) * z2), name="abs-asin"
+    )
+    cert = fd.Certificate((), (v,), (), (v / (2 + sp.sin(x1)),), (x1, z2))
+    model = fd.discretize(fd.verify(system, cert), fd.Alpha(0.0), 0.05, inverse="newton")
+    slope = sp.diff(H, x1).subs(x1, sp.Float(0.3, precision=53)).evalf(30)
+    assert abs(model.jacobian(np.array([0.3, 0.2]))[1, 0] - float(slope)) <= 1e-12 * abs(float(slope))
+    with pytest.raises(fd.ConfigError, match="cannot be written in C99"):
+        c_sources(model)

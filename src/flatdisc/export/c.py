@@ -40,7 +40,9 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
+from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
+from ..errors import ConfigError
 from ..results.io import atomic_write_text
 from ..scheme.codegen import FloatRepr, straight_line
 from ..scheme.inverse import POLISH_STEPS
@@ -101,9 +103,21 @@ class _Body:
     def block(self, targets: Sequence[str], exprs: Sequence[sp.Expr], *, indent: str = "    ") -> list[str]:
         self.count += 1
         repl, reduced = straight_line(exprs, sp.numbered_symbols(f"t{self.count}_"))
-        lines = [f"{indent}const double {s} = {self.p.doprint(e)};" for s, e in repl]
-        lines += [f"{indent}{t} = {self.p.doprint(e)};" for t, e in zip(targets, reduced, strict=True)]
+        try:
+            lines = [f"{indent}const double {s} = {self.p.doprint(e)};" for s, e in repl]
+            lines += [f"{indent}{t} = {self.p.doprint(e)};" for t, e in zip(targets, reduced, strict=True)]
+        except PrintMethodNotImplementedError as exc:
+            bad = next((sp.sstr(e) for e in exprs if not self._printable(e)), "")
+            where = f" (in {bad if len(bad) <= 200 else bad[:200] + ' …'})" if bad else ""
+            raise ConfigError(f"the model cannot be written in C99: {str(exc).splitlines()[0]}{where}") from None
         return lines
+
+    def _printable(self, e: sp.Expr) -> bool:
+        try:
+            self.p.doprint(e)
+        except PrintMethodNotImplementedError:
+            return False
+        return True
 
 
 def _array_syms(syms: Sequence[sp.Symbol], name: str) -> dict[sp.Symbol, sp.Symbol]:
