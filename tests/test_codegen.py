@@ -191,6 +191,7 @@ def test_floats_are_printed_exactly():
     assert f(np.array([[1.0]]))[0, 0] == c + 1 / 3
 
 
+@pytest.mark.slow
 def test_run_end_to_end_model_error_is_second_order(tmp_path, capsys):
     """`flatdisc run` on x' = x²·u with u = v/x² (the issue's minimal case): the model
     predicts the plant (held u, RK45) with a one-step error O(h²) — halving h divides it

@@ -365,6 +365,7 @@ def _settings(n: int, *, shrink: bool = True):
 _P3, _B3, _S3 = trees((X1, X2), 3, floats=True)
 
 
+@pytest.mark.slow
 @_settings(40)
 @given(exprs=st.lists(st.one_of(_S3, _P3), min_size=1, max_size=3), seed=st.integers(0, 2**32 - 1))
 def test_vector_function_numpy_and_scalar_equal_sympy(exprs, seed):
@@ -393,6 +394,7 @@ def test_vector_function_numpy_and_scalar_equal_sympy(exprs, seed):
 _CASES = st.tuples(_G, _H, st.integers(0, 2**32 - 1))
 
 
+@pytest.mark.slow
 @_settings(10, shrink=False)  # a shrink step costs a verification; the failing trees are printed
 @given(case=_CASES)
 def test_model_paths_equal_sympy(case):
@@ -498,6 +500,7 @@ def check_c(models: CModels, k: int, c: Case) -> None:
             assert max(abs(float(r) - zj) for (r, _), zj in zip(res, z, strict=True)) <= 1e-11 * (1 + abs(z).max())
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
 @_settings(3, shrink=False)  # a shrink step costs a compilation; the failing trees are printed
 @given(cases=st.lists(_CASES, min_size=3, max_size=3))
