@@ -100,3 +100,17 @@ def test_cli_compare_verdicts_agree_with_analyze(capsys, tmp_path):
     for scheme in ("euler", "rk4"):
         assert verdict[scheme] == analyze_problem(problem, scheme=scheme, system="extended")["flat"] is False
     assert json.loads((tmp_path / "compare.json").read_text()) == data
+
+
+def test_order_fit_leaves_out_errors_at_the_reference_accuracy():
+    """RK4 errors C·h⁴ until they reach the reference solution's accuracy (the exact
+    scheme's error at the same h): only the points above it enter the fit."""
+    from flatdisc.studies.compare import _order
+
+    hs = 0.01 / 2.0 ** np.arange(5)
+    floor = 1e-11 * (1 + np.arange(5))  # accumulated tolerance grows with the step count
+    errs = np.maximum(1.6e-9 * (hs / hs[0]) ** 4, floor)
+    errors = list(zip(hs.tolist(), errs.tolist(), strict=True))
+    floors = list(zip(hs.tolist(), floor.tolist(), strict=True))
+    assert _order(errors, floors) == pytest.approx(4.0, abs=1e-9)
+    assert _order(errors) < 3  # without the floor the plateau drags the slope down

@@ -189,13 +189,31 @@ def convergence(
             results[name].errors.append((float(h), worst))
             results[name].errors_at_T.append((float(h), err))
             tick()
-    for res in results.values():
-        res.order = _order(res.errors)
-        res.order_at_T = _order(res.errors_at_T)
+    exact = results.get("flat-exact")
+    for name, res in results.items():
+        floors = None if exact is None or name == "flat-exact" else exact.errors
+        floors_T = None if exact is None or name == "flat-exact" else exact.errors_at_T
+        res.order = _order(res.errors, floors)
+        res.order_at_T = _order(res.errors_at_T, floors_T)
 
 
-def _order(errors: list[tuple[float, float | None]]) -> float | None:
+FLOOR_FACTOR = 3.0
+"""An error within this factor of the exact scheme's error at the same h is at the accuracy
+of the reference solution (the exact lifted scheme *is* the flow for piecewise-constant v),
+so it says nothing about a method's order and is left out of the fit."""
+
+
+def _order(
+    errors: list[tuple[float, float | None]], floors: list[tuple[float, float | None]] | None = None
+) -> float | None:
+    """The fitted order over the errors above the reference's accuracy (``floors``: the
+    exact scheme's errors at the same h); all positive errors where fewer than two are."""
     pts = [(h, e) for h, e in errors if e is not None and e > 0]
+    if floors is not None:
+        floor = {h: f for h, f in floors if f is not None}
+        above = [(h, e) for h, e in pts if h in floor and e > FLOOR_FACTOR * floor[h]]
+        if len(above) >= 2:
+            pts = above
     return fit_order(*zip(*pts)) if len(pts) >= 2 else None
 
 
