@@ -188,3 +188,16 @@ def test_continuous_check_stops_at_the_order_it_needs():
     # w2 is not a flat output: its derivative already contains u, so the chain is too short
     bad = check_continuous_flat_output(problem.system, [w2])
     assert not bad.is_flat_output
+
+
+def test_numerical_library_failure_is_one_typed_line(monkeypatch, capsys):
+    import flatdisc.analysis.report as report
+
+    def singular(*args, **kwargs):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(report, "forward_flatness", singular)
+    code = cli.main(["analyze", str(FLEX)])
+    _, err = capsys.readouterr()
+    assert code == RefusalError.exit_code
+    assert err.count("\n") == 1 and "NumericalError" in err and "Singular matrix" in err

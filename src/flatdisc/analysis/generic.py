@@ -25,6 +25,15 @@ class NumericalError(RefusalError):
     """A numerical-library failure (an SVD that does not converge, …) inside a rank decision."""
 
 
+def numerical(call, what: str):
+    """Run ``call()``; a failure of the numerical libraries inside it (a singular solve, an
+    overflow, mpmath's non-convergence) becomes one :class:`NumericalError` line."""
+    try:
+        return call()
+    except (ArithmeticError, np.linalg.LinAlgError, RuntimeError) as exc:
+        raise NumericalError(f"{what}: {type(exc).__name__}: {exc}") from exc
+
+
 PRECISIONS = (40, 80)
 """The digits of the escalation after double precision: each rank test that was not
 clear-cut is repeated with more digits (see :meth:`RankLog.clear_cut`)."""

@@ -27,6 +27,7 @@ from .construction import construct_flat_output
 from .discrete import DiscreteSystem
 from .flat_output import check_continuous_flat_output, check_discrete_flat_output
 from .forward_flatness import forward_flatness
+from .generic import numerical
 from .loader import OriginalProblem, discrete_from_dict, is_discrete, original_from_dict, read_toml
 from .schemes import SCHEMES, SYSTEMS, discretize_problem, printable_map
 from .step_certificate import step_certificate
@@ -147,7 +148,10 @@ def analyze_problem(
     outs = [e for e in vc.flat_outputs]
     if all(e.free_symbols <= set(problem.system.states) | set(problem.system.parameters) for e in outs):
         say("rank test of the flat outputs on the continuous model")
-        check = check_continuous_flat_output(problem.system, outs, seed=seed, precision=precision)
+        check = numerical(
+            lambda: check_continuous_flat_output(problem.system, outs, seed=seed, precision=precision),
+            "continuous flat-output rank test",
+        )
         report["continuous_flat_output_check"] = check.as_dict()
     report["seconds"] = round(time.perf_counter() - t0, 4)
     return report
@@ -166,7 +170,9 @@ def analyze_discrete(
     say = progress or _quiet
     t0 = time.perf_counter()
     say(f"forward-flatness test ({ds.n} states, {ds.m} inputs)")
-    test = forward_flatness(ds, seed=seed, precision=precision, progress=progress)
+    test = numerical(
+        lambda: forward_flatness(ds, seed=seed, precision=precision, progress=progress), "forward-flatness test"
+    )
     report: dict[str, Any] = {
         "name": ds.name,
         "scheme": ds.scheme,
@@ -196,7 +202,9 @@ def analyze_discrete(
             report["construction"] = built.as_dict()
     if output is not None:
         say("rank test of the flat output")
-        check = check_discrete_flat_output(ds, output, seed=seed, precision=precision)
+        check = numerical(
+            lambda: check_discrete_flat_output(ds, output, seed=seed, precision=precision), "flat-output rank test"
+        )
         if not test.flat and not check.is_flat_output:
             output = None  # the scheme's flat output failed along with the test: nothing to show
     if output is not None:
@@ -205,7 +213,9 @@ def analyze_discrete(
         report["flat_output_check"] = check.as_dict()
     if candidate is not None:
         say("rank test of the candidate")
-        report["candidate_check"] = check_discrete_flat_output(ds, candidate, seed=seed, precision=precision).as_dict()
+        report["candidate_check"] = numerical(
+            lambda: check_discrete_flat_output(ds, candidate, seed=seed, precision=precision), "candidate rank test"
+        ).as_dict()
     report.update(_verdict(report, test))
     report["seconds"] = round(time.perf_counter() - t0, 4)
     return report

@@ -8,6 +8,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ..analysis import discretize_problem, forward_flatness
+from ..analysis.generic import numerical
 from ..certificate.verify import VerifiedCertificate
 from ..model.config import Problem
 from .compare import SCHEMES
@@ -27,7 +28,7 @@ def scheme_verdicts(
             ds = discretize_problem(problem, name, system="extended", vc=vc)
         if progress is not None:
             progress(f"difference-flatness test of {name}")
-        test = forward_flatness(ds, seed=seed, progress=progress)
+        test = numerical(lambda: forward_flatness(ds, seed=seed, progress=progress), f"flatness test of {name}")
         return (test.flat if test.clear_cut else None), {
             "static_feedback_linearizable": test.static_feedback_linearizable,
             "dimensions": list(test.dimensions),
