@@ -134,3 +134,20 @@ def test_crane_and_trailer_from_flat_outputs(name, chains):
     if name == "trailer":
         # the first compensator state is the car's speed; the steering angle is solved for
         assert cert.feedback[0] == cert.compensator_states[0] and cert.feedback[1].has(sp.atan)
+
+
+def test_output_components_variant_gives_the_trailer_speed():
+    """The fallback that prolongs μ = Cᵀ φ^{(ρ)} (the trailer's own speed v cos(θ₀ − θ₁))
+    instead of the acting input v gives another valid certificate of the same dimension."""
+    from flatdisc.certificate.derive import _angle_bases, _extend, _quiet
+
+    problem = from_dict(read_toml(DATA / "trailer_flat_outputs.toml")[0])
+    sys_ = problem.system
+    x, y, th0, th1 = sys_.states
+    d1 = sp.Symbol("d1", real=True)
+    phi = [x - d1 * sp.cos(th1), y - d1 * sp.sin(th1)]
+    draft = _extend(sys_, phi, None, 0, "y", "v", _quiet, _angle_bases(sys_, phi)[-1], True)
+    assert draft.chains == (3, 3) and len(draft.certificate.compensator_states) == 2
+    s = draft.certificate.compensator_states[0]
+    assert sp.simplify(draft.certificate.feedback[0] - s / sp.cos(th0 - th1)) == 0
+    assert fd.verify(sys_, draft.certificate).kappa == (3, 3)

@@ -462,25 +462,25 @@ def derive(
     affine = _is_affine(system.dynamics, system.inputs)
 
     def attempt(basis: list[sp.Expr] | None) -> _Draft:
-        if affine:
-            return _extend(system, phi, (), seed, compensator_name, input_name, say, basis)
-        # lazy extension first; then prolong candidate input sets in advance, smallest first
-        candidates: list[tuple[int, ...] | None] = [None]
-        if m <= 3:
-            candidates += [c for k in range(1, m + 1) for c in itertools.combinations(range(m), k)]
-        else:
-            candidates.append(tuple(range(m)))
+        # lazy extension first, prolonging the acting inputs, then prolonging the components
+        # μ = Cᵀ φ^{(ρ)} of the output derivatives (e.g. the last trailer's speed rather than
+        # the car's); for a system not affine in u, then candidate input sets prolonged in
+        # advance, smallest first
+        candidates: list[tuple[tuple[int, ...] | None, bool]] = [(None, False), (None, True)]
+        if not affine:
+            subsets = [c for k in range(1, m + 1) for c in itertools.combinations(range(m), k)] if m <= 3 else []
+            candidates += [(c, False) for c in subsets or [tuple(range(m))]]
         errors: list[str] = []
-        for cand in candidates:
+        for cand, components in candidates:
             try:
-                return _extend(system, phi, cand, seed, compensator_name, input_name, say, basis)
+                return _extend(system, phi, cand, seed, compensator_name, input_name, say, basis, components)
             except FlatnessError as exc:
                 errors.append(str(exc))
                 what = (
                     "lazy extension" if cand is None else "prolonging " + ", ".join(str(system.inputs[j]) for j in cand)
                 )
-                say(f"{what} failed; trying the next candidate")
-        raise FlatnessError(errors[-1])
+                say(f"{what}{' (output components)' if components else ''} failed; trying the next candidate")
+        raise FlatnessError(errors[0])
 
     # each choice of angle variables (e.g. θ₁ and θ₀ − θ₁ for the trailer) gives the same
     # certificate in another form; the most compact one is kept
@@ -523,6 +523,7 @@ def _extend(
     input_name: str,
     say: Progress,
     basis: list[sp.Expr] | None = None,
+    components: bool = False,
 ) -> _Draft:
     """One run of the dynamic-extension loop; ``initial``: inputs prolonged before it starts,
     ``basis``: the angle variables of the trig algebra (default: the state angles)."""
@@ -604,7 +605,8 @@ def _extend(
                 f"{system.name}: the decoupling matrix {shown(D)} has rank {q} < {m} after {len(comp)} "
                 f"prolongations; more than n = {n} would be needed: ({', '.join(map(str, phi))}) are not flat outputs"
             )
-        if affine:
+        J = _affine_columns(alg, D, q, w, rng) if components or not affine else None
+        if affine and J is None:
             beta, meaning, acting_desc = _compress_affine(alg, D, q, m, w, rng, label, system.name, shown)
             steps.append(f"decoupling matrix {shown(D)} has rank {q} < {m}: prolong the acting input(s) {acting_desc}")
             w_tilde = _fresh("wt_", taken, m)
@@ -615,8 +617,7 @@ def _extend(
             w = list(w_tilde)
             prolong(list(range(q)), f"= {acting_desc}")
             continue
-        # D depends on w: an input enters non-affinely
-        J = _affine_columns(alg, D, q, w, rng)
+        # D depends on w (an input enters non-affinely), or components are prolonged
         if J is None:
             nonaff = [j for j in range(len(w)) if any(D[i, j].has(*w) for i in range(D.rows))]
             desc = ", ".join(sp.sstr(alg.back(label.get(w[j], w[j]))) for j in nonaff)
