@@ -39,6 +39,7 @@ from __future__ import annotations
 import itertools
 import random
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -68,19 +69,48 @@ class Derivation:
 
 class StderrProgress:
     """Progress lines ``derive [12.3 s] message`` on stderr, once ``delay`` seconds have passed
-    (a derivation that finishes quickly prints nothing)."""
+    (a derivation that finishes quickly prints nothing). The stage in progress when the delay
+    runs out is shown then, by a timer, so a long single stage is announced while it runs."""
 
     def __init__(self, label: str = "derive", *, delay: float = 2.0, stream=None) -> None:
         self.label, self.delay = label, delay
         self.stream = stream
         self.start = time.perf_counter()
+        self._pending: str | None = None
+        self._timer: threading.Timer | None = None
+        self._lock = threading.Lock()
+
+    def _write(self, message: str) -> None:
+        elapsed = time.perf_counter() - self.start
+        stream = self.stream if self.stream is not None else sys.stderr
+        stream.write(f"{self.label} [{elapsed:6.1f} s] {message}\n")
+        stream.flush()
+
+    def _flush_pending(self) -> None:
+        with self._lock:
+            if self._pending is not None:
+                self._write(self._pending)
+                self._pending = None
 
     def __call__(self, message: str) -> None:
-        elapsed = time.perf_counter() - self.start
-        if elapsed >= self.delay:
-            stream = self.stream if self.stream is not None else sys.stderr
-            stream.write(f"{self.label} [{elapsed:6.1f} s] {message}\n")
-            stream.flush()
+        with self._lock:
+            elapsed = time.perf_counter() - self.start
+            if elapsed >= self.delay:
+                self._pending = None
+                self._write(message)
+                return
+            self._pending = message
+            if self._timer is None:
+                self._timer = threading.Timer(self.delay - elapsed, self._flush_pending)
+                self._timer.daemon = True
+                self._timer.start()
+
+    def close(self) -> None:
+        """Drop a line not shown yet (the work finished before the delay)."""
+        with self._lock:
+            self._pending = None
+            if self._timer is not None:
+                self._timer.cancel()
 
 
 def _quiet(message: str) -> None:
@@ -458,7 +488,20 @@ def derive(
     )
     if key in _CACHE:
         return _CACHE[key]
-    say = progress or _quiet
+    try:
+        result = _derive(system, phi, seed, compensator_name, input_name, progress or _quiet)
+    finally:
+        if isinstance(progress, StderrProgress):
+            progress.close()  # no late line from the timer after a quick result or a refusal
+    _CACHE[key] = result
+    return result
+
+
+def _derive(
+    system: ContinuousSystem, phi: list[sp.Expr], seed: int, compensator_name: str, input_name: str, say: Progress
+) -> Derivation:
+    """derive() without the cache: angle variables, extension candidates, verification."""
+    m = system.m
     affine = _is_affine(system.dynamics, system.inputs)
 
     def attempt(basis: list[sp.Expr] | None) -> _Draft:
@@ -509,9 +552,7 @@ def derive(
     )
     vc = verify(system, best.certificate, seed=seed)
     say("verified")
-    result = Derivation(vc, best.chains, len(best.certificate.compensator_states), best.D, best.steps)
-    _CACHE[key] = result
-    return result
+    return Derivation(vc, best.chains, len(best.certificate.compensator_states), best.D, best.steps)
 
 
 def _extend(
