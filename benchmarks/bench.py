@@ -202,7 +202,7 @@ def bench_run(quick: bool) -> dict:
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        imp, _ = _wall([PY, "-c", "import flatdisc.cli, flatdisc.experiment"], tmp, repeat)
+        imp, _ = _wall([PY, "-c", "import flatdisc.cli, flatdisc.studies.experiment"], tmp, repeat)
         wall, _ = _wall([flatdisc_bin, "run", "--out", str(tmp / "o")], tmp, repeat)
         timings = json.loads((tmp / "o" / "summary.json").read_text())["timings_seconds"]
         out["flatdisc_run"] = {"wall": wall, "python_start_and_import": imp, **timings}
@@ -220,7 +220,7 @@ def bench_run(quick: bool) -> dict:
     # the closed loop of `flatdisc run` alone, in this process, against the peer loop's time
     import flatdisc as fd
     from flatdisc.cli import bundled_example
-    from flatdisc.experiment import run_experiment
+    from flatdisc.studies.experiment import run_experiment
     from flatdisc.simulation.closed_loop import simulate
     from flatdisc.simulation.plant import Plant
 
@@ -242,7 +242,7 @@ def bench_run(quick: bool) -> dict:
 def bench_sweep(quick: bool) -> dict:
     import flatdisc as fd
     from flatdisc.cli import bundled_example
-    from flatdisc.experiment import run_experiment
+    from flatdisc.studies.experiment import run_experiment
     from flatdisc.simulation.closed_loop import simulate
     from flatdisc.simulation.plant import Plant
     from flatdisc.simulation.sweep import box_samples, sweep

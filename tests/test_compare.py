@@ -9,7 +9,7 @@ import pytest
 
 import flatdisc as fd
 from flatdisc.cli import bundled_example
-from flatdisc.experiment import prepare
+from flatdisc.studies.experiment import prepare
 from flatdisc.results.comparison import comparison_json, markdown_table, write_comparison
 from flatdisc.studies.compare import SCHEMES, compare, fit_order
 

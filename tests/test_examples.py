@@ -6,7 +6,7 @@ import pytest
 
 import flatdisc as fd
 from flatdisc.cli import bundled_example
-from flatdisc.experiment import run_experiment, summary
+from flatdisc.studies.experiment import run_experiment, summary
 
 EXPECTED = {
     "seed": (3, 2),

@@ -13,7 +13,7 @@ import sympy as sp
 
 import flatdisc as fd
 from flatdisc.cli import bundled_example
-from flatdisc.experiment import run_experiment, summary
+from flatdisc.studies.experiment import run_experiment, summary
 
 
 def _names(problem):

@@ -14,7 +14,7 @@ import pytest
 import flatdisc as fd
 from flatdisc.cli import bundled_example, main
 from flatdisc.control.gain import closed_loop_eigenvalues, tracking_gain
-from flatdisc.experiment import run_experiment, summary
+from flatdisc.studies.experiment import run_experiment, summary
 from flatdisc.maps import Alpha, Exact
 from flatdisc.model.config import ControllerSpec
 

@@ -16,7 +16,7 @@ import flatdisc as fd
 from flatdisc.cli import bundled_example, main
 from flatdisc.errors import ChartError, ConfigError, InverseError
 from flatdisc.examples_path import bundled_example as example_path
-from flatdisc.experiment import prepare, run_experiment, summary
+from flatdisc.studies.experiment import prepare, run_experiment, summary
 from flatdisc.simulation.closed_loop import (
     ChartBoundary,
     ClosedLoopResult,

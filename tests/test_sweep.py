@@ -13,7 +13,7 @@ import pytest
 import flatdisc.cli as cli
 from flatdisc.commands import sweep as sweep_cmd
 from flatdisc.errors import ConfigError
-from flatdisc.experiment import run_experiment, summary
+from flatdisc.studies.experiment import run_experiment, summary
 from flatdisc.simulation.batched_plant import BatchedPlant
 from flatdisc.simulation.plant import Plant
 from flatdisc.simulation.study import read_initial_states, run_study

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from ..certificate.derive import StderrProgress
     from ..errors import ConfigError
     from ..examples_path import bundled_example
-    from ..experiment import prepare
+    from ..studies.experiment import prepare
     from ..model.config import load
     from ..results.comparison import markdown_table, write_comparison
     from ..results.io import json_text

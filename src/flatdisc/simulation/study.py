@@ -121,7 +121,7 @@ def run_study(
     initial_state ± radius. With the RK4 plant, the first ``check`` samples are run again
     with ``solve_ivp`` (the config's plant settings) and the differences are reported as
     the integrator's accuracy."""
-    from ..experiment import prepare
+    from ..studies.experiment import prepare
     from ..results.progress import Progress
 
     timings: dict[str, float] = {}

@@ -12,17 +12,17 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from .certificate.verify import VerifiedCertificate, verify
-from .control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
-from .control.reference import DiscreteReference, discrete_reference
-from .errors import ChartError, ConfigError
-from .model.config import Problem, load
-from .results.figure import figure_png
-from .results.io import atomic_write_bytes, atomic_write_text, csv_text, json_text
-from .results.progress import Progress
-from .scheme.lifted import DiscreteModel, discretize
-from .simulation.closed_loop import ClosedLoopResult, check_initial_state, simulate, tracking_verdict
-from .simulation.plant import Plant
+from ..certificate.verify import VerifiedCertificate, verify
+from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
+from ..control.reference import DiscreteReference, discrete_reference
+from ..errors import ChartError, ConfigError
+from ..model.config import Problem, load
+from ..results.figure import figure_png
+from ..results.io import atomic_write_bytes, atomic_write_text, csv_text, json_text
+from ..results.progress import Progress
+from ..scheme.lifted import DiscreteModel, discretize
+from ..simulation.closed_loop import ClosedLoopResult, check_initial_state, simulate, tracking_verdict
+from ..simulation.plant import Plant
 
 
 @dataclass
