@@ -7,6 +7,8 @@ Every error a user can cause derives from :class:`FlatdiscError`. The command li
 
 from __future__ import annotations
 
+from typing import Self
+
 
 class FlatdiscError(Exception):
     """Base class of every error flatdisc raises on purpose."""
@@ -39,13 +41,14 @@ class FlatnessError(RefusalError):
     is not constant, or (A, B) is not controllable."""
 
 
-class ChartError(RefusalError):
-    """A state left the chart of the linearizing coordinates (singular DΦ, a negative
-    discriminant of the closed-form inverse, Newton not converging, a vanishing
-    denominator of the feedback).
+class LocatedError(RefusalError):
+    """A refusal that happened at a point of a trajectory.
 
-    Attributes ``step``, ``time`` and ``state`` locate the event when known.
+    Attributes ``reason`` (the message without the location), ``step``, ``time`` and
+    ``state`` locate the event when known; :meth:`located` fills in step and time.
     """
+
+    prefix = "refused"
 
     def __init__(
         self,
@@ -61,8 +64,6 @@ class ChartError(RefusalError):
         self.state = state
         super().__init__(self._message())
 
-    prefix = "left the chart"
-
     def _message(self) -> str:
         where = []
         if self.step is not None:
@@ -76,9 +77,20 @@ class ChartError(RefusalError):
             prefix += " at " + ", ".join(where)
         return f"{prefix}: {self.reason}"
 
-    def located(self, *, step: int, time: float) -> ChartError:
+    def located(self, *, step: int, time: float) -> Self:
         """A copy of this error with the step and time of the simulation filled in."""
         return type(self)(self.reason, step=step, time=time, state=self.state)
+
+
+class ChartError(LocatedError):
+    """A state left the chart of the linearizing coordinates (singular DΦ, a negative
+    discriminant of the closed-form inverse, Newton not converging, a vanishing
+    denominator of the feedback).
+
+    Attributes ``step``, ``time`` and ``state`` locate the event when known.
+    """
+
+    prefix = "left the chart"
 
 
 class InverseError(ChartError):
@@ -88,8 +100,11 @@ class InverseError(ChartError):
     prefix = "Φ⁻¹ failed inside the chart"
 
 
-class PlantError(ChartError):
-    """The continuous plant integration failed or blew up during a closed-loop run."""
+class PlantError(LocatedError):
+    """The continuous plant integration failed or blew up during a closed-loop run.
+
+    A refusal about the plant (the simulated "true" system), not about the chart of the
+    discrete model: it is not a :class:`ChartError`."""
 
     prefix = "the plant failed"
 

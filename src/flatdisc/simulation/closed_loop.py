@@ -267,7 +267,7 @@ class ClosedLoopResult:
     residual: np.ndarray
     resets: list[int] = field(default_factory=list)
     complete: bool = True
-    error: ChartError | None = None
+    error: ChartError | PlantError | None = None
     #: why an incomplete run stopped: "boundary" (reached the chart boundary), "inverse"
     #: (Φ⁻¹ failed inside the chart), "blow_up" (the model state blew up), "plant"
     exit_kind: str | None = None
@@ -305,7 +305,7 @@ def simulate(
         rec["z"].append(model.phi(xi_used) if z is None else z)
 
     record_state(xi[:n].copy(), xi, x_plant)
-    error: ChartError | None = None
+    error: ChartError | PlantError | None = None
     exit_kind: str | None = None
     for k in range(steps):
         t0 = k * h
@@ -321,7 +321,7 @@ def simulate(
             if np.abs(xi_next).max() > MODEL_BLOW_UP:
                 stage = "blow_up"
                 raise ChartError(f"the model state blew up (larger than {MODEL_BLOW_UP:g})", state=xi)
-        except ChartError as exc:
+        except (ChartError, PlantError) as exc:
             if isinstance(exc, PlantError) or stage == "plant":
                 exit_kind = "plant"
             elif stage == "blow_up":
