@@ -220,9 +220,9 @@ def bench_run(quick: bool) -> dict:
     # the closed loop of `flatdisc run` alone, in this process, against the peer loop's time
     import flatdisc as fd
     from flatdisc.cli import bundled_example
-    from flatdisc.studies.experiment import run_experiment
     from flatdisc.simulation.closed_loop import simulate
     from flatdisc.simulation.plant import Plant
+    from flatdisc.studies.experiment import run_experiment
 
     problem = fd.load(bundled_example("seed"))
     exp = run_experiment(problem, progress=False)
@@ -242,10 +242,10 @@ def bench_run(quick: bool) -> dict:
 def bench_sweep(quick: bool) -> dict:
     import flatdisc as fd
     from flatdisc.cli import bundled_example
-    from flatdisc.studies.experiment import run_experiment
     from flatdisc.simulation.closed_loop import simulate
     from flatdisc.simulation.plant import Plant
     from flatdisc.simulation.sweep import box_samples, sweep
+    from flatdisc.studies.experiment import run_experiment
 
     problem = fd.load(bundled_example("seed"))
     exp = run_experiment(problem, progress=False)

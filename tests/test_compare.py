@@ -9,9 +9,9 @@ import pytest
 
 import flatdisc as fd
 from flatdisc.cli import bundled_example
-from flatdisc.studies.experiment import prepare
 from flatdisc.results.comparison import comparison_json, markdown_table, write_comparison
 from flatdisc.studies.compare import SCHEMES, compare, fit_order
+from flatdisc.studies.experiment import prepare
 
 
 @pytest.mark.parametrize("p", [1.0, 2.0, 4.0, 0.5])

@@ -11,8 +11,8 @@ import sympy as sp
 import flatdisc as fd
 from flatdisc.certificate.derive import derive
 from flatdisc.cli import bundled_example, main
-from flatdisc.studies.experiment import run_experiment, summary
 from flatdisc.model.config import from_dict
+from flatdisc.studies.experiment import run_experiment, summary
 
 from .conftest import PVTOL, UNICYCLE
 

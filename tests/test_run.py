@@ -14,9 +14,9 @@ import pytest
 import flatdisc as fd
 from flatdisc.cli import bundled_example, main
 from flatdisc.control.gain import closed_loop_eigenvalues, tracking_gain
-from flatdisc.studies.experiment import run_experiment, summary
 from flatdisc.maps import Alpha, Exact
 from flatdisc.model.config import ControllerSpec
+from flatdisc.studies.experiment import run_experiment, summary
 
 SEED = bundled_example("seed").read_text()
 MAPS = [Alpha(0.0), Alpha(0.5), Alpha(1.0), Exact()]

@@ -16,7 +16,6 @@ import flatdisc as fd
 from flatdisc.cli import bundled_example, main
 from flatdisc.errors import ChartError, ConfigError, InverseError
 from flatdisc.examples_path import bundled_example as example_path
-from flatdisc.studies.experiment import prepare, run_experiment, summary
 from flatdisc.simulation.closed_loop import (
     ChartBoundary,
     ClosedLoopResult,
@@ -25,6 +24,7 @@ from flatdisc.simulation.closed_loop import (
     tracking_verdict,
 )
 from flatdisc.simulation.plant import Plant
+from flatdisc.studies.experiment import prepare, run_experiment, summary
 
 SEED = bundled_example("seed").read_text()
 UNICYCLE = bundled_example("unicycle").read_text()

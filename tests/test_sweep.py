@@ -13,11 +13,11 @@ import pytest
 import flatdisc.cli as cli
 from flatdisc.commands import sweep as sweep_cmd
 from flatdisc.errors import ConfigError
-from flatdisc.studies.experiment import run_experiment, summary
 from flatdisc.simulation.batched_plant import BatchedPlant
 from flatdisc.simulation.plant import Plant
-from flatdisc.simulation.study import read_initial_states, run_study
 from flatdisc.simulation.sweep import box_samples, sweep
+from flatdisc.studies.experiment import run_experiment, summary
+from flatdisc.studies.monte_carlo import read_initial_states, run_study
 
 NOMINAL = [0.5, 0.2, 0.1, 0.2]
 LEAVES_AT_STEP_3 = [1.0928321254519813, 0.5374286024916538, 0.08264216653550532, 0.10715407570973749]

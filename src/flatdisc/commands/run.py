@@ -25,8 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import TrackingError
-    from ..studies.experiment import run_config
     from ..results.io import json_text
+    from ..studies.experiment import run_config
 
     config = args.config if args.config is not None else bundled_example("seed")
     summ, error = run_config(config, args.out, allow_unstable=args.allow_unstable)

@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
     from ..model.config import load
     from ..results.io import json_text
-    from ..simulation.study import read_initial_states, run_study, write_study
+    from ..studies.monte_carlo import read_initial_states, run_study, write_study
 
     config = args.config if args.config is not None else bundled_example("seed")
     if args.samples is not None and not 1 <= args.samples <= MAX_SAMPLES:

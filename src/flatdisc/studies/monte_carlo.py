@@ -23,7 +23,9 @@ from ..control.reference import discrete_reference
 from ..errors import ConfigError
 from ..model.config import Problem, read_text
 from ..results.io import atomic_write_bytes, atomic_write_text, csv_text, json_text
-from .sweep import COMPLETE, SweepResult, box_samples, sweep
+from ..results.progress import Progress
+from ..simulation.sweep import COMPLETE, SweepResult, box_samples, sweep
+from .experiment import prepare
 
 DEFAULT_RADIUS = 0.05
 DEFAULT_SUBSTEPS = 4
@@ -121,8 +123,6 @@ def run_study(
     initial_state ± radius. With the RK4 plant, the first ``check`` samples are run again
     with ``solve_ivp`` (the config's plant settings) and the differences are reported as
     the integrator's accuracy."""
-    from ..studies.experiment import prepare
-    from ..results.progress import Progress
 
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
