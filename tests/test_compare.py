@@ -9,8 +9,8 @@ import pytest
 
 import flatdisc as fd
 from flatdisc.cli import bundled_example
-from flatdisc.results.comparison import comparison_json, markdown_table, write_comparison
 from flatdisc.studies.compare import SCHEMES, compare, fit_order
+from flatdisc.studies.comparison import comparison_json, markdown_table, write_comparison
 from flatdisc.studies.experiment import prepare
 
 

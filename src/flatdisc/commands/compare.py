@@ -29,10 +29,10 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
     from ..examples_path import bundled_example
     from ..model.config import load
-    from ..results.comparison import markdown_table, write_comparison
     from ..results.io import json_text
     from ..results.progress import Progress
     from ..studies.compare import compare, total_ticks
+    from ..studies.comparison import markdown_table, write_comparison
     from ..studies.experiment import prepare
     from ..studies.verdicts import scheme_verdicts
     from .analyze import process_seconds

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from ..studies.compare import SchemeResult, exact_to_tolerance
-from .io import atomic_write_bytes, atomic_write_text, csv_text, json_text
+from ..results.io import atomic_write_bytes, atomic_write_text, csv_text, json_text
+from .compare import SchemeResult, exact_to_tolerance
 
 
 def comparison_json(name: str, results: dict[str, SchemeResult], meta: dict[str, Any]) -> dict[str, Any]:

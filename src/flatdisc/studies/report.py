@@ -7,9 +7,9 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from .certificate.verify import VerifiedCertificate
-from .model.config import Problem
-from .scheme.linear_scheme import discretize_linear
+from ..certificate.verify import VerifiedCertificate
+from ..model.config import Problem
+from ..scheme.linear_scheme import discretize_linear
 
 
 def _num(x: float) -> float | int:
