@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import sympy as sp
@@ -10,11 +12,14 @@ from scipy.linalg import expm
 import flatdisc as fd
 from flatdisc.errors import MapError
 from flatdisc.maps import Alpha, Custom, Exact
+from flatdisc.maps.base import pair_from_matrices
 from flatdisc.scheme.linear_scheme import discretize_linear
 
 from .helpers import brunovsky
 
 DOUBLE = (np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]))
+_Q, _W = sp.symbols("q w", real=True)
+MIDPOINT = (_Q - _W / 2, _Q + _W / 2, _Q, _W)  # D'(q, w) = (q − w/2, q + w/2): α = ½ as a user map
 
 
 @pytest.mark.parametrize("alpha", [0.0, 0.25, 0.5, 1.0])
@@ -104,3 +109,36 @@ def test_long_chains_at_small_steps_keep_their_structure(kappa, dmap):
     assert s.structure.kappa == kappa
     # the flat parametrization is consistent: T is invertible and M = L A_h^{κ−1} B_h is too
     assert np.linalg.cond(s.structure.M) < 1e12
+
+
+@pytest.mark.parametrize("dmap", [Alpha(0.0), Alpha(0.3), Alpha(0.5), Alpha(1.0), Exact()], ids=repr)
+def test_scipy_pair_equals_the_formula_of_the_map(dmap):
+    # oracle: cont2discrete's gbt / zoh pair against A_h = (I + hM₂A)(I + hM₁A)⁻¹, B_h = hM₂B − A_h·hM₁B
+    rng = np.random.default_rng(3)
+    A, B = rng.normal(size=(5, 5)), rng.normal(size=(5, 2))
+    for h in (0.01, 0.1, 0.3):
+        M1, M2 = dmap.matrices(A, h)
+        cond = np.linalg.cond(np.eye(5) + h * M1 @ A)
+        for got, want in zip(dmap.pair(A, B, h), pair_from_matrices(M1, M2, A, B, h), strict=True):
+            assert np.abs(got - want).max() <= 1e-14 * cond * (1 + np.abs(want).max())
+
+
+@pytest.mark.parametrize(
+    "dmap", [Alpha(0.0), Alpha(0.25), Alpha(0.5), Alpha(1.0), Exact(), Custom.componentwise(*MIDPOINT, 3)], ids=repr
+)
+def test_the_order_of_a_map_is_that_of_its_pair(dmap):
+    # ‖A_h − e^{Ah}‖ + ‖B_h − ∫₀ʰe^{As}ds B‖ = O(h^{p+1}) for a map of order p; the exact map is exact
+    rng = np.random.default_rng(4)
+    A, B = rng.normal(size=(3, 3)), rng.normal(size=(3, 1))
+    hs = 0.05 / 2.0 ** np.arange(4)
+    errs = []
+    for h in hs:
+        block = np.zeros((4, 4))
+        block[:3, :3], block[:3, 3:] = A, B
+        E = expm(block * h)
+        A_h, B_h = dmap.pair(A, B, h)
+        errs.append(np.abs(A_h - E[:3, :3]).max() + np.abs(B_h - E[:3, 3:]).max())
+    if dmap.order == math.inf:
+        assert max(errs) < 1e-14
+    else:
+        assert abs(np.polyfit(np.log(hs), np.log(errs), 1)[0] - (dmap.order + 1)) < 0.1

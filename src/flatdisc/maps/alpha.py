@@ -2,7 +2,9 @@
 
 For q' = X(q) it induces x⁺ = x + h X((1 − α) x + α x⁺): α = 0 explicit Euler (first
 order), α = ½ the midpoint rule (second order on linear systems), α = 1 implicit Euler
-(first order). The paper's Example prints α and 1 − α swapped; this is the convention
+(first order). Its linear pair is SciPy's generalized bilinear transform,
+``cont2discrete(…, method="gbt", alpha=α)``: (I − hαA) A_h = I + h(1 − α)A,
+(I − hαA) B_h = hB. The paper's Example prints α and 1 − α swapped; this is the convention
 under which its own choice D'(z, ρ) = (z, z + ρ) is α = 0, explicit Euler.
 """
 
@@ -11,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigError
-from .base import DiscretizationMap
+from .base import DiscretizationMap, scipy_pair
 
 
 class Alpha(DiscretizationMap):
@@ -29,6 +31,15 @@ class Alpha(DiscretizationMap):
     def matrices(self, A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
         eye = np.eye(np.shape(A)[0])
         return -self.alpha * eye, (1.0 - self.alpha) * eye
+
+    @property
+    def order(self) -> float:
+        """2 for the midpoint rule α = ½, else 1."""
+        return 2 if self.alpha == 0.5 else 1
+
+    def pair(self, A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """(A_h, B_h) by the generalized bilinear transform with this α."""
+        return scipy_pair(A, B, h, "gbt", alpha=self.alpha)
 
     def params(self) -> dict[str, object]:
         return {"map": "alpha", "alpha": self.alpha}

@@ -6,6 +6,16 @@ Every map flatdisc offers has the form
 
 so axiom (i) D'(q, 0) = (q, q) holds, and axiom (ii) T D₂ − T D₁ = I at the zero section
 holds because M₂ − M₁ = I. Only such maps keep the discretized linear system linear.
+
+The discrete pair (A_h, B_h) of z' = Az + Bv follows from the scheme D'⁻¹(z, z⁺) =
+(q, h(Aq + Bv)): z = q + hM₁(Aq + Bv), z⁺ = q + hM₂(Aq + Bv), so with P = (I + hM₁A)⁻¹
+
+    A_h = (I + hM₂A)P,   B_h = hM₂B − A_h·hM₁B                     (:func:`pair_from_matrices`).
+
+The α-family and the exact map override :meth:`DiscretizationMap.pair` with SciPy's
+``cont2discrete`` (the generalized bilinear transform and the zero-order hold), which
+give the same pair to rounding; the formula above serves user maps (:class:`Custom`
+and subclasses of :class:`DiscretizationMap` that only give M₁, M₂).
 """
 
 from __future__ import annotations
@@ -13,12 +23,35 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 
 import numpy as np
+from scipy.signal import cont2discrete
+
+
+def pair_from_matrices(
+    M1: np.ndarray, M2: np.ndarray, A: np.ndarray, B: np.ndarray, h: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """A_h = (I + hM₂A)(I + hM₁A)⁻¹ and B_h = hM₂B − A_h·hM₁B (see the module docstring)."""
+    eye = np.eye(np.shape(A)[0])
+    A_h = (eye + h * M2 @ A) @ np.linalg.inv(eye + h * M1 @ A)
+    return A_h, h * M2 @ B - A_h @ (h * M1 @ B)
+
+
+def scipy_pair(A: np.ndarray, B: np.ndarray, h: float, method: str, **options: float) -> tuple[np.ndarray, np.ndarray]:
+    """(A_h, B_h) from ``scipy.signal.cont2discrete((A, B, C, D), h, method, …)``."""
+    n, m = np.shape(B)
+    A_h, B_h, *_ = cont2discrete((A, B, np.zeros((1, n)), np.zeros((1, m))), h, method=method, **options)
+    return np.asarray(A_h, dtype=float), np.asarray(B_h, dtype=float)
 
 
 class DiscretizationMap(ABC):
-    """A discretization map D'(q, w) = (q + M₁ w, q + M₂ w) on Rⁿ."""
+    """A discretization map D'(q, w) = (q + M₁ w, q + M₂ w) on Rⁿ.
+
+    ``order`` is the order p of the linear scheme it induces (local error O(h^{p+1});
+    ``math.inf`` for a map exact for constant v); every map satisfying the axioms is at
+    least first order.
+    """
 
     name: str = "map"
+    order: float = 1
 
     @abstractmethod
     def matrices(self, A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -27,6 +60,11 @@ class DiscretizationMap(ABC):
     @abstractmethod
     def params(self) -> dict[str, object]:
         """The map's name and parameters, for reports (JSON-serialisable)."""
+
+    def pair(self, A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """(A_h, B_h) of z' = Az + Bv for step h; I + hM₁A must be invertible."""
+        M1, M2 = self.matrices(A, h)
+        return pair_from_matrices(M1, M2, A, B, h)
 
     def apply(self, q: np.ndarray, w: np.ndarray, A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
         """D'(q, w) on a batch (…, n)."""

@@ -7,6 +7,7 @@ expression per component in ``q1 … qn`` and ``w1 … wn``. The map is checked 
 
 symbolically, and must be affine, D_j = q + M_j w, so that the discretized linear
 system stays linear (the Theorem's part (i)); a map that fails is a :class:`MapError`.
+Its linear pair (A_h, B_h) is the general formula of :func:`flatdisc.maps.base.pair_from_matrices`.
 """
 
 from __future__ import annotations
@@ -91,6 +92,12 @@ class Custom(DiscretizationMap):
         if self._M1.shape != (n, n):
             raise MapError(f"{self.source}: the map has {self._M1.shape[0]} components, the coordinates {n}")
         return self._M1, self._M2
+
+    @property
+    def order(self) -> float:
+        """2 when M₁ = −I/2 (then A_h = I + hA + h²A²/2 + O(h³), as the midpoint rule), else 1:
+        A_h = I + hA − h²AM₁A + O(h³) against e^{Ah} = I + hA + h²A²/2 + …"""
+        return 2 if np.allclose(self._M1, -0.5 * np.eye(len(self._M1)), rtol=0, atol=1e-15) else 1
 
     def params(self) -> dict[str, object]:
         return {"map": "custom", "d1": [sp.sstr(e) for e in self.d1], "d2": [sp.sstr(e) for e in self.d2]}

@@ -5,8 +5,9 @@ For D'(q, w) = (q + M₁w, q + M₂w), the scheme D'⁻¹(z, z⁺) = (q, h(Aq + 
     z = q + hM₁(Aq + Bv),   z⁺ = q + hM₂(Aq + Bv),
 
 so with P = (I + hM₁A)⁻¹:  A_h = (I + hM₂A)P,  B_h = hM₂B − (I + hM₂A)P·hM₁B.
-For the α-family this is (I − hαA) z⁺ = (I + h(1 − α)A) z + hBv; for the exact map
-A_h = e^{Ah}, B_h = ∫₀ʰ e^{As} ds B. The discrete flat outputs L_h z of (A_h, B_h) are
+For the α-family this is (I − hαA) z⁺ = (I + h(1 − α)A) z + hBv, SciPy's generalized
+bilinear transform; for the exact map A_h = e^{Ah}, B_h = ∫₀ʰ e^{As} ds B, SciPy's
+zero-order hold (each map's :meth:`~flatdisc.maps.base.DiscretizationMap.pair`). The discrete flat outputs L_h z of (A_h, B_h) are
 computed, not assumed: they are the chain heads only for α = 0.
 """
 
@@ -36,7 +37,13 @@ class LinearScheme:
     M2: np.ndarray
     structure: FlatStructure
 
+    @property
+    def order(self) -> float:
+        """The order of the map on the linear system (``math.inf``: exact)."""
+        return self.map.order
+
     def step(self, z: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """z⁺ = A_h z + B_h v on a batch (…, n)."""
         return z @ self.A_h.T + v @ self.B_h.T
 
 
@@ -72,9 +79,7 @@ def discretize_linear(
             left = eye + h * M1 @ A
             singular = not np.isfinite(left).all() or np.linalg.cond(left) > 1e12
             if not singular:
-                right = eye + h * M2 @ A
-                A_h = right @ np.linalg.inv(left)
-                B_h = h * M2 @ B - A_h @ (h * M1 @ B)
+                A_h, B_h = dmap.pair(A, B, h)
         except (np.linalg.LinAlgError, ValueError, OverflowError):
             singular = True
     if singular:
