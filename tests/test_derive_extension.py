@@ -11,7 +11,8 @@ import pytest
 import sympy as sp
 
 import flatdisc as fd
-from flatdisc.certificate.derive import StderrProgress, _Algebra, derive
+from flatdisc.certificate.derive import _Algebra, derive
+from flatdisc.io.progress import StderrProgress
 from flatdisc.model.config import from_dict, load, read_toml
 
 DATA = Path(__file__).parent / "data"

@@ -102,7 +102,7 @@ def test_bad_options_exit_2(capsys, tmp_path, argv, fragment):
 def test_files_are_created_with_ordinary_permissions(tmp_path):
     import os
 
-    from flatdisc.results.io import atomic_write_text
+    from flatdisc.io.files import atomic_write_text
 
     umask = os.umask(0o022)
     try:

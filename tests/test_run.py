@@ -169,7 +169,7 @@ def test_run_json_and_files(capsys, tmp_path):
 
 
 def test_interrupted_write_leaves_no_half_file(tmp_path, monkeypatch):
-    from flatdisc.results import io
+    from flatdisc.io import files as io
 
     target = tmp_path / "summary.json"
     target.write_text('{"old": true}')

@@ -38,9 +38,6 @@ from __future__ import annotations
 
 import itertools
 import random
-import sys
-import threading
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -49,6 +46,7 @@ import sympy as sp
 from sympy.polys.fields import sfield
 
 from ..errors import ConfigError, FlatnessError
+from ..io.progress import StderrProgress
 from ..model.system import Certificate, ContinuousSystem
 from .verify import VerifiedCertificate, verify
 from .zero_test import random_point
@@ -65,52 +63,6 @@ class Derivation:
     prolongations: int
     decoupling_matrix: sp.Matrix
     steps: tuple[str, ...]
-
-
-class StderrProgress:
-    """Progress lines ``derive [12.3 s] message`` on stderr, once ``delay`` seconds have passed
-    (a derivation that finishes quickly prints nothing). The stage in progress when the delay
-    runs out is shown then, by a timer, so a long single stage is announced while it runs."""
-
-    def __init__(self, label: str = "derive", *, delay: float = 2.0, stream=None) -> None:
-        self.label, self.delay = label, delay
-        self.stream = stream
-        self.start = time.perf_counter()
-        self._pending: str | None = None
-        self._timer: threading.Timer | None = None
-        self._lock = threading.Lock()
-
-    def _write(self, message: str) -> None:
-        elapsed = time.perf_counter() - self.start
-        stream = self.stream if self.stream is not None else sys.stderr
-        stream.write(f"{self.label} [{elapsed:6.1f} s] {message}\n")
-        stream.flush()
-
-    def _flush_pending(self) -> None:
-        with self._lock:
-            if self._pending is not None:
-                self._write(self._pending)
-                self._pending = None
-
-    def __call__(self, message: str) -> None:
-        with self._lock:
-            elapsed = time.perf_counter() - self.start
-            if elapsed >= self.delay:
-                self._pending = None
-                self._write(message)
-                return
-            self._pending = message
-            if self._timer is None:
-                self._timer = threading.Timer(self.delay - elapsed, self._flush_pending)
-                self._timer.daemon = True
-                self._timer.start()
-
-    def close(self) -> None:
-        """Drop a line not shown yet (the work finished before the delay)."""
-        with self._lock:
-            self._pending = None
-            if self._timer is not None:
-                self._timer.cancel()
 
 
 def _quiet(message: str) -> None:

@@ -61,8 +61,8 @@ def process_seconds(fallback_start: float) -> float:
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     from ..analysis.report import analyze_file, format_report
-    from ..certificate.derive import StderrProgress
     from ..errors import ConfigError
+    from ..io.progress import StderrProgress
 
     if args.seed < 0:
         raise ConfigError(f"--seed must be a non-negative integer, got {args.seed}")

@@ -25,12 +25,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import sympy as sp
 
-    from ..certificate.derive import StderrProgress
     from ..errors import ConfigError
     from ..examples_path import bundled_example
+    from ..io.files import json_text
+    from ..io.progress import Progress, StderrProgress
     from ..model.config import load
-    from ..results.io import json_text
-    from ..results.progress import Progress
     from ..studies.compare import compare, total_ticks
     from ..studies.comparison import markdown_table, write_comparison
     from ..studies.experiment import prepare

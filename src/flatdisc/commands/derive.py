@@ -18,11 +18,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import sympy as sp
 
-    from ..certificate.derive import StderrProgress, derive
+    from ..certificate.derive import derive
     from ..errors import ConfigError
+    from ..io.files import atomic_write_text
+    from ..io.progress import StderrProgress
+    from ..io.toml_writer import dumps
     from ..model.config import load, read_toml
-    from ..results.io import atomic_write_text
-    from ..results.toml_writer import dumps
 
     problem = load(args.config)
     system = problem.system

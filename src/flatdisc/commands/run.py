@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import TrackingError
-    from ..results.io import json_text
+    from ..io.files import json_text
     from ..studies.experiment import run_config
 
     config = args.config if args.config is not None else bundled_example("seed")

@@ -43,7 +43,7 @@ from sympy.printing.c import C99CodePrinter
 from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
 from ..errors import ConfigError
-from ..results.io import atomic_write_text
+from ..io.files import atomic_write_text
 from ..scheme.codegen import FloatRepr, straight_line
 from ..scheme.inverse import POLISH_STEPS
 from ..scheme.lifted import DiscreteModel, _linear_text

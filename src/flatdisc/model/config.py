@@ -303,7 +303,8 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
 
 def _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, source) -> Problem:
     """A config with ``[linearization] flat_outputs`` only: derive the certificate."""
-    from ..certificate.derive import StderrProgress, derive
+    from ..certificate.derive import derive
+    from ..io.progress import StderrProgress
 
     if "flat_outputs" not in lin.data:
         raise ConfigError(f"{lin.where('coordinates')}: missing key (give a full certificate or flat_outputs)")

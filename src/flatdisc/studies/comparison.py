@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..results.io import atomic_write_bytes, atomic_write_text, csv_text, json_text
+from ..io.files import atomic_write_bytes, atomic_write_text, csv_text, json_text
 from .compare import SchemeResult, exact_to_tolerance
 
 

@@ -21,9 +21,9 @@ import sympy as sp
 
 from ..control.reference import discrete_reference
 from ..errors import ConfigError
+from ..io.files import atomic_write_bytes, atomic_write_text, csv_text, json_text
+from ..io.progress import Progress
 from ..model.config import Problem, read_text
-from ..results.io import atomic_write_bytes, atomic_write_text, csv_text, json_text
-from ..results.progress import Progress
 from ..simulation.sweep import COMPLETE, SweepResult, box_samples, sweep
 from .experiment import prepare
 
