@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import flatdisc as fd
+from flatdisc.chart_exit import ChartExit
 from flatdisc.commands import export as export_cmd
 from flatdisc.export import ERROR_CODES, c_sources, write_c
 
@@ -110,10 +111,10 @@ def test_leaving_the_chart_returns_a_code_and_writes_nothing(seed):
     model, _, c = seed
     # a negative discriminant: (1 + z3)^2 < 4 z4 z5
     z = np.array([0.0, 0.0, 0.0, 1.0, 1.0])
-    _, ok, reason = model.inverse.solve(z[None])
-    assert not ok[0] and "discriminant" in reason[0]
+    _, ok, py_code = model.inverse.solve(z[None])
+    assert not ok[0] and py_code[0] == ChartExit.DISCRIMINANT
     code, out = c.call("flatdisc_phi_inverse", 5, z, np.zeros(5))
-    assert code == ERROR_CODES["FLATDISC_ERR_DISCRIMINANT"][0]
+    assert code == ERROR_CODES["FLATDISC_ERR_DISCRIMINANT"][0] == py_code[0]
     assert np.all(out == 12345.0)
     assert b"discriminant" in c.lib.flatdisc_strerror(code)
     # the feedback is singular on 1 + x3 − x4 y = 0
@@ -148,10 +149,11 @@ def test_newton_inverse_unicycle(unicycle_problem, tmp_path):
     assert code == ERROR_CODES["FLATDISC_ERR_NO_GUESS"][0]
     # ξ = 0 (speed zero) is on the chart boundary: det DΦ = ξ
     z, guess = np.array([0.0, 0.1, 0.0, 0.1]), np.array([0.0, 0.0, 0.3, 0.0])
-    _, ok, reason = model.inverse.solve(z[None], guess[None])
-    assert not ok[0] and "singular" in reason[0]
+    _, ok, py_code = model.inverse.solve(z[None], guess[None])
+    assert not ok[0] and py_code[0] == ChartExit.NEWTON_SINGULAR
+    assert "singular" in model.inverse.explain(py_code[0], z, guess)
     code, out = c.call("flatdisc_phi_inverse", 4, z, guess)
-    assert code == ERROR_CODES["FLATDISC_ERR_NEWTON_SINGULAR"][0] and np.all(out == 12345.0)
+    assert code == ERROR_CODES["FLATDISC_ERR_NEWTON_SINGULAR"][0] == py_code[0] and np.all(out == 12345.0)
 
 
 def test_harness_with_only_libm(seed, tmp_path):

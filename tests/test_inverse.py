@@ -83,8 +83,8 @@ def test_quadratic_root_across_the_sign_of_b(quad_model):
     """Batched (NumPy) and one-point (math) code: the root to a few ulps of the high-precision
     root, the round trip to rounding, and no ChartError at these regular points."""
     z = sign_change_points()
-    xi, ok, reason = quad_model.inverse.solve(z)
-    assert ok.all(), reason[~ok]
+    xi, ok, code = quad_model.inverse.solve(z)
+    assert ok.all(), code[~ok]
     assert_root_to_rounding(xi, z)
     single = np.array([quad_model.inverse(p) for p in z])
     assert_root_to_rounding(single, z)

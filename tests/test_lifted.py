@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 import flatdisc as fd
+from flatdisc.chart_exit import ChartExit
 from flatdisc.maps import Alpha, Exact
 
 MAPS = [Alpha(0.0), Alpha(0.5), Alpha(1.0), Exact()]
@@ -143,8 +144,9 @@ def test_negative_discriminant_is_a_chart_error(seed_model):
 
 def test_chart_error_in_a_batch_reports_the_sample(seed_model):
     z = np.array([[0.0, 0.0, 0.1, 0.2, 0.0], [0.0, 0.0, 0.0, 1.0, 1.0]])
-    xi, ok, reason = seed_model.inverse.solve(z)
-    assert ok.tolist() == [True, False] and "discriminant" in reason[1]
+    xi, ok, code = seed_model.inverse.solve(z)
+    assert ok.tolist() == [True, False] and code.tolist() == [ChartExit.OK, ChartExit.DISCRIMINANT]
+    assert "negative discriminant" in seed_model.inverse.explain(code[1], z[1])
     assert np.isfinite(xi[0]).all() and np.isnan(xi[1]).all()
 
 

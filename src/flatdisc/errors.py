@@ -7,7 +7,10 @@ Every error a user can cause derives from :class:`FlatdiscError`. The command li
 
 from __future__ import annotations
 
-from typing import Self
+from typing import TYPE_CHECKING, Self
+
+if TYPE_CHECKING:
+    from .chart_exit import ChartExit
 
 
 class FlatdiscError(Exception):
@@ -87,10 +90,27 @@ class ChartError(LocatedError):
     discriminant of the closed-form inverse, Newton not converging, a vanishing
     denominator of the feedback).
 
-    Attributes ``step``, ``time`` and ``state`` locate the event when known.
+    Attributes ``step``, ``time`` and ``state`` locate the event when known; ``code`` is
+    its :class:`flatdisc.chart_exit.ChartExit` kind where known.
     """
 
     prefix = "left the chart"
+
+    def __init__(
+        self,
+        reason: str,
+        *,
+        step: int | None = None,
+        time: float | None = None,
+        state: object | None = None,
+        code: ChartExit | None = None,
+    ) -> None:
+        self.code = code
+        super().__init__(reason, step=step, time=time, state=state)
+
+    def located(self, *, step: int, time: float) -> Self:
+        """A copy of this error with the step and time of the simulation filled in."""
+        return type(self)(self.reason, step=step, time=time, state=self.state, code=self.code)
 
 
 class InverseError(ChartError):

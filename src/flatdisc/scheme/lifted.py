@@ -132,7 +132,8 @@ class DiscreteModel:
 
     def _step_slow(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         z_next = self.linear.step(self.phi(xi), np.asarray(v, dtype=float))
-        return self.inverse.solve(z_next, xi)
+        out, ok, code = self.inverse.solve(z_next, xi)
+        return out, ok, self.inverse.reasons(code, z_next, xi)
 
     def step_masked(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(F_h(ξ, v), ok, reason) per sample; failed samples hold NaN."""
@@ -152,7 +153,8 @@ class DiscreteModel:
             return out, ok, reason
         w = kern.linear_point(xi, v)
         z_next = kern.linear(xi, v) if w is None else w
-        return self.inverse.solve(z_next, xi)
+        out, ok, code = self.inverse.solve(z_next, xi)
+        return out, ok, self.inverse.reasons(code, z_next, xi)
 
     def step(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
         """ξ⁺ = F_h(ξ, v); :class:`ChartError` if a sample leaves the chart."""

@@ -238,7 +238,7 @@ def check_initial_state(model: DiscreteModel, xi0: np.ndarray, v0: np.ndarray, *
     _, res = _closest_preimage(model, z0, xi0 if guess is None else guess)
     raise InverseError(
         f"{lead}before the first step, Φ⁻¹(Φ(ξ₀)) failed at the initial state (no chart boundary factor vanishes "
-        f"there): {np.asarray(reason).reshape(-1)[0]}, while a least-squares solve of Φ(ξ) = Φ(ξ₀) from the same "
+        f"there): {np.asarray(model.inverse.reasons(reason, z0, guess)).reshape(-1)[0]}, while a least-squares solve of Φ(ξ) = Φ(ξ₀) from the same "
         f"start reaches the residual {res:.2e}",
         state=xi0,
     )
