@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import pytest
 import sympy as sp
 from hypothesis import given
 from hypothesis import strategies as st
 
 from flatdisc.errors import ConfigError
-from flatdisc.model.expressions import parse_expression
+from flatdisc.model.expressions import as_expr, parse_expression
 
 x, y = sp.symbols("x y", real=True)
 SYMS = {"x": x, "y": y}
@@ -58,3 +60,12 @@ def test_deep_nesting_is_a_config_error_not_a_crash():
 def test_integer_polynomials_parse_exactly(a, b, k):
     e = parse_expression(f"{a}*x**{k} - ({b})*y/7", SYMS)
     assert sp.expand(e - (a * x**k - sp.Rational(b, 7) * y)) == 0
+
+
+
+def test_as_expr_converts_numbers_exactly_and_refuses_text():
+    assert as_expr(x) is x and as_expr(3) == sp.Integer(3) and as_expr(Fraction(1, 3)) == sp.Rational(1, 3)
+    assert as_expr(0.25) - sp.Rational(1, 4) == 0  # 0.25 is a binary fraction: the Float is exact
+    for bad in ("x", "__import__('os')", True, None):
+        with pytest.raises(TypeError):
+            as_expr(bad)

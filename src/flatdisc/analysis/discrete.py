@@ -21,6 +21,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import ConfigError
+from ..model.expressions import as_expr
 from ..model.system import require_unique_names
 from .generic import FLOAT, Backend
 
@@ -108,7 +109,7 @@ def symbolic_evaluator(
 ) -> Evaluator:
     """(f, Df) compiled from expressions with ``sympy.lambdify`` (common subexpressions shared)."""
     subs = {p: as_rational(v) for p, v in values.items()}
-    f = sp.Matrix([sp.sympify(e).subs(subs) for e in exprs])  # safe: SymPy objects or numbers, never user strings
+    f = sp.Matrix([as_expr(e).subs(subs) for e in exprs])
     J = f.jacobian([*states, *inputs])
     n, k = len(states), len(states) + len(inputs)
     fn = sp.lambdify([*states, *inputs], [*f, *J], modules=backend.modules(), cse=True)

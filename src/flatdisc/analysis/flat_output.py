@@ -30,6 +30,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import ConfigError
+from ..model.expressions import as_expr
 from ..model.system import ContinuousSystem
 from .discrete import DiscreteSystem
 from .generic import FLOAT, PRECISIONS, Backend, RankLog, rank_of, rational_point, sample_parameters
@@ -129,7 +130,7 @@ def check_discrete_flat_output(
     standing for u^{[l+1]} in ``output``. ``precision`` None: adaptive (see the module
     docstring); a number: that many digits."""
     n, m = system.n, system.m
-    output = [sp.sympify(e) for e in output]  # safe: SymPy objects or numbers, never user strings
+    output = [as_expr(e) for e in output]
     if len(output) != m:
         raise ConfigError(f"{system.name}: a flat output has m = {m} components, got {len(output)}")
     p = len(input_shifts)
@@ -153,9 +154,13 @@ def check_discrete_flat_output(
     point = [*x0, *[c for u in us for c in u]]
     total = n + m * len(us)
 
+    compiled: dict[str, Callable[..., Any]] = {}
+
     def run(bk: Backend) -> tuple[bool, int | None, list[int], str, RankLog]:
         ev = system.evaluator(values, bk)
-        fn = sp.lambdify(args, exprs, modules=bk.modules(), cse=True)
+        if bk.modules() not in compiled:  # one lambdify per module set, reused by the escalation
+            compiled[bk.modules()] = sp.lambdify(args, exprs, modules=bk.modules(), cse=True)
+        fn = compiled[bk.modules()]
         eye = np.eye(total)
         E = bk.asarray(eye)
         X = E[:n].copy()
@@ -221,7 +226,7 @@ def check_continuous_flat_output(
     y^{(j)} and its Jacobian are built symbolically only up to the order the decision
     reaches, each once (they are kept across a precision escalation)."""
     n, m = system.n, system.m
-    output = [sp.sympify(e) for e in output]  # safe: SymPy objects or numbers, never user strings
+    output = [as_expr(e) for e in output]
     if len(output) != m:
         raise ConfigError(f"{system.name}: a flat output has m = {m} components, got {len(output)}")
     p = len(input_derivative_symbols)
@@ -261,14 +266,25 @@ def check_continuous_flat_output(
             jacobians.append(([sp.diff(e, args[c]) for e in current for c in used], used))
         return jacobians[j]
 
+    compiled: dict[tuple[int, str], Callable[..., Any]] = {}
+
+    def numeric(j: int, modules: str) -> Callable[..., Any]:
+        # one lambdify per order and module set: the escalation to 40 and 80 digits reuses
+        # the mpmath function, a repeated order is not compiled again
+        key = (j, modules)
+        if key not in compiled:
+            entries, used = jacobian(j)
+            compiled[key] = sp.lambdify([args[c] for c in used], entries, modules=modules, cse=True)
+        return compiled[key]
+
     def run(bk: Backend) -> tuple[bool, int | None, list[int], str, RankLog]:
         values_pt = [bk.number(c) for c in point]
 
         def block(j: int) -> np.ndarray:
-            entries, used = jacobian(j)
+            _, used = jacobian(j)
             row = bk.asarray(np.zeros((m, total)))
             if used:
-                fn = sp.lambdify([args[c] for c in used], entries, modules=bk.modules(), cse=True)
+                fn = numeric(j, bk.modules())
                 with np.errstate(all="ignore"):
                     vals = bk.asarray(list(fn(*[values_pt[c] for c in used]))).reshape(m, len(used))
                 row[:, used] = vals

@@ -182,10 +182,6 @@ class Backend:
         self.tol = RANK_TOL if dps is None else 10.0 ** (-(dps // 2 + 2))
         self.name = "float64" if dps is None else f"mpmath ({dps} digits)"
 
-    @property
-    def exact(self) -> bool:
-        return self.dps is not None
-
     def context(self):
         import mpmath
 
@@ -279,7 +275,9 @@ def _mp_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     B = b.reshape(-1, 1) if vector else b
     n = A.shape[0]
     if A.shape != (n, n) or B.shape[0] != n:
-        raise ValueError(f"solve needs a square matrix and matching right-hand sides, got {A.shape} and {b.shape}")
+        raise np.linalg.LinAlgError(
+            f"solve needs a square matrix and matching right-hand sides, got {A.shape} and {b.shape}"
+        )
     k = B.shape[1]
     rows = [[mpmath.mpmathify(v) for v in A[i]] + [mpmath.mpmathify(v) for v in B[i]] for i in range(n)]
     scale = max((abs(v) for row in rows for v in row[:n]), default=mpmath.mpf(0))

@@ -25,6 +25,7 @@ from ..certificate.verify import VerifiedCertificate, verify
 from ..errors import ConfigError, RefusalError
 from ..maps import DiscretizationMap
 from ..model.config import Problem
+from ..model.expressions import as_expr
 from ..model.system import ContinuousSystem
 from ..scheme.inverse import solve_closed_form
 from ..scheme.linear_scheme import discretize_linear
@@ -41,7 +42,7 @@ MAX_INVERSE_OPS = 400
 
 
 def _step_value(h: sp.Expr, values: Mapping[sp.Symbol, sp.Expr]) -> sp.Expr:
-    return sp.sympify(h).subs(dict(values))  # safe: SymPy objects or numbers, never user strings
+    return as_expr(h).subs(dict(values))
 
 
 def euler_system(
@@ -76,7 +77,7 @@ def rk4_system(
     """Classical RK4 with the input held over the step; numerics by the chain rule."""
     states, inputs, field = tuple(states), tuple(inputs), tuple(field)
     n = len(states)
-    hs = sp.sympify(h)  # safe: SymPy objects or numbers, never user strings
+    hs = as_expr(h)
 
     def factory(values: Mapping[sp.Symbol, sp.Expr], backend: Backend) -> Evaluator:
         X = symbolic_evaluator(states, inputs, field, values, backend)
@@ -172,8 +173,8 @@ def flat_system(
                     sp.cancel(e.subs(dict(zip(z, zprev, strict=True)), simultaneous=True)) for e in closed.solution
                 )
                 inverse_inputs = tuple(sp.Integer(0) for _ in v)
-    phi = [sp.sympify(p) for p in vc.phi]  # safe: SymPy objects or numbers, never user strings
-    hs = sp.sympify(h)  # safe: SymPy objects or numbers, never user strings
+    phi = [as_expr(p) for p in vc.phi]
+    hs = as_expr(h)
 
     def factory(values: Mapping[sp.Symbol, sp.Expr], backend: Backend) -> Evaluator:
         subs = dict(values)

@@ -42,6 +42,8 @@ from fractions import Fraction
 import mpmath
 import sympy as sp
 
+from ..model.expressions import as_expr
+
 PRECISION = 50  # significant digits of the numeric decision
 PROBES = 6  # real points of the numeric decision
 EXACT_PROBES = 4  # rational points of the Schwartz–Zippel decision
@@ -93,7 +95,7 @@ class Algebraizer:
     _cache: dict[sp.Expr, sp.Expr] = field(default_factory=dict)
 
     def __call__(self, expr: sp.Expr) -> sp.Expr:
-        return self._walk(trig_normal(sp.sympify(expr)))
+        return self._walk(trig_normal(as_expr(expr)))
 
     def circle(self, theta: sp.Symbol) -> tuple[sp.Symbol, sp.Symbol]:
         if theta not in self.circles:
@@ -350,7 +352,7 @@ def _sz_method(points: int, degree: int) -> str:
 
 def test_zero(expr: sp.Expr, *, seed: int = 0) -> ZeroTest:
     """Is ``expr`` identically zero? See the module docstring for the method."""
-    expr = sp.sympify(expr)
+    expr = as_expr(expr)
     if expr == 0:
         return ZeroTest(True, "symbolic", sp.Integer(0))
     rng = random.Random(seed)

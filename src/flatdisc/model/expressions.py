@@ -11,6 +11,7 @@ Float literals become exact rationals (``0.05`` → 1/20) so symbolic checks sta
 from __future__ import annotations
 
 import ast
+import numbers
 from collections.abc import Callable, Mapping
 
 import sympy as sp
@@ -89,6 +90,23 @@ def parse_expression(
     if expr.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
         raise ConfigError(f"{where}: '{text}' is not finite (it evaluates to {expr})")
     return expr
+
+
+def as_expr(value: object) -> sp.Expr:
+    """A SymPy object or a real number as a SymPy expression (integers and fractions
+    exactly, a float as SymPy's Float of the same value); a string or any other object is a ``TypeError``:
+    text is parsed only by :func:`parse_expression`, never by ``sympify``."""
+    if isinstance(value, sp.Basic):
+        return value  # type: ignore[return-value]
+    if isinstance(value, bool):
+        raise TypeError("a bool is not an expression")
+    if isinstance(value, numbers.Integral):
+        return sp.Integer(int(value))
+    if isinstance(value, numbers.Rational):
+        return sp.Rational(int(value.numerator), int(value.denominator))
+    if isinstance(value, numbers.Real):
+        return sp.Float(float(value))
+    raise TypeError(f"expected a SymPy expression or a number, got {type(value).__name__}")
 
 
 def _number(value: float, where: str) -> sp.Expr:
