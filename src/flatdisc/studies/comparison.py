@@ -3,12 +3,10 @@ and a Markdown table."""
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from ..figures.comparison import convergence_png, tracking_png
 from ..io.files import atomic_write_bytes, atomic_write_text, csv_text, json_text
 from .compare import SchemeResult, exact_to_tolerance
 
@@ -79,70 +77,6 @@ def comparison_csv(results: dict[str, SchemeResult]) -> str:
     return csv_text(header, rows)
 
 
-def _figure(draw) -> bytes:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rc = {"font.size": 8, "axes.titlesize": 8, "legend.fontsize": 7, "axes.labelsize": 8, "lines.linewidth": 1.0}
-    with plt.rc_context(rc):
-        fig = draw(plt)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=200)
-        plt.close(fig)
-    return buf.getvalue()
-
-
-def convergence_png(results: dict[str, SchemeResult], title: str) -> bytes:
-    def draw(plt):
-        from matplotlib.ticker import FixedLocator, NullLocator
-
-        fig, ax = plt.subplots(figsize=(4.6, 3.4), constrained_layout=True)
-        hs_all: set[float] = set()
-        for r in results.values():
-            pts = [(h, e) for h, e in r.errors if e is not None and e > 0]
-            if not pts:
-                continue
-            hs, errs = np.array(pts).T
-            hs_all.update(hs)
-            ax.loglog(hs, errs, "o-", ms=3, label=f"{r.scheme} ({_order_text(r.order, r.errors)})")
-        if hs_all:
-            h = np.array(sorted(hs_all))
-            for p, ls in ((1, ":"), (2, "--"), (4, "-.")):
-                ax.loglog(h, 1e-3 * (h / h[-1]) ** p, ls, color="0.5", lw=0.8, label=f"slope {p}")
-            ax.xaxis.set_major_locator(FixedLocator(h))
-            ax.xaxis.set_minor_locator(NullLocator())
-            ax.set_xticklabels([f"{x:g}" for x in h])
-        ax.set_xlabel("step $h$ [s]")
-        ax.set_ylabel(r"global error $\max_k \|\xi_k - \xi(kh)\|_\infty$")
-        ax.set_title(title)
-        ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.0, 0.5))
-        return fig
-
-    return _figure(draw)
-
-
-def tracking_png(results: dict[str, SchemeResult], flat_names: list[str], title: str) -> bytes:
-    def draw(plt):
-        m = len(flat_names)
-        fig, axes = plt.subplots(1, m, figsize=(3.5 * m, 2.8), constrained_layout=True, squeeze=False)
-        for i, ax in enumerate(axes[0]):
-            for r in results.values():
-                out = r.tracking
-                if out is None:
-                    continue
-                err = np.maximum(np.abs(out.flat_plant[:, i] - out.flat_ref[:, i]), 1e-17)
-                ax.semilogy(out.t, err, label=r.scheme)
-            ax.set_xlabel("time $t$ [s]")
-            ax.set_ylabel(rf"$|\varphi_{i + 1} - \varphi^*_{i + 1}|$")
-            ax.set_title(f"{title}: {flat_names[i]}")
-            ax.legend(fontsize=6)
-        return fig
-
-    return _figure(draw)
-
-
 def write_comparison(
     out_dir: Path, name: str, results: dict[str, SchemeResult], meta: dict[str, Any], flat_names: list[str]
 ) -> dict[str, Any]:
@@ -150,8 +84,9 @@ def write_comparison(
     data = comparison_json(name, results, meta)
     text = json_text(data)
     table = comparison_csv(results)
-    conv = convergence_png(results, f"{name}: global error on [0, T]")
-    track = tracking_png(results, flat_names, name)
+    curves = [(f"{r.scheme} ({_order_text(r.order, r.errors)})", r.errors) for r in results.values()]
+    conv = convergence_png(curves, f"{name}: global error on [0, T]")
+    track = tracking_png([(r.scheme, r.tracking) for r in results.values()], flat_names, name)
     out_dir = Path(out_dir)
     atomic_write_text(out_dir / "compare.csv", table)
     atomic_write_bytes(out_dir / "convergence.png", conv)

@@ -21,6 +21,7 @@ import sympy as sp
 
 from ..control.reference import discrete_reference
 from ..errors import ConfigError
+from ..figures.sweep import histogram_png
 from ..io.files import atomic_write_bytes, atomic_write_text, csv_text, json_text
 from ..io.progress import Progress
 from ..model.config import Problem, read_text
@@ -312,51 +313,10 @@ def study_table(study: Study) -> str:
     return csv_text(header, rows)
 
 
-def histogram_png(study: Study, dpi: int = 150) -> bytes:
-    """Two histograms over the samples: final tracking error (max over the flat outputs)
-    and max relative model error, complete samples only; exits are counted in the title."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    r = study.result
-    ok = np.array([s == COMPLETE for s in r.status], dtype=bool)
-    counts = r.counts()
-    data = [
-        (r.tracking_error_final.max(axis=1)[ok], r"final tracking error $\max_i |\varphi_i - \varphi_i^*|$"),
-        (r.relative_error_max[ok], r"max relative model error $\|x[k]-x(kh)\|/\|x(kh)\|$"),
-    ]
-    rc = {"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8}
-    with plt.rc_context(rc):
-        fig, axes = plt.subplots(1, 2, figsize=(7.16, 2.6), constrained_layout=True)
-        for ax, (vals, label) in zip(axes, data, strict=True):
-            vals = vals[vals > 0]
-            if vals.size:
-                lo, hi = np.log10(vals.min()), np.log10(vals.max())
-                if hi - lo < 1e-9:
-                    lo, hi = lo - 0.5, hi + 0.5
-                ax.hist(vals, bins=np.logspace(lo, hi, 30), color="C0")
-                ax.set_xscale("log")
-            else:
-                ax.text(0.5, 0.5, "no complete samples", ha="center", va="center", transform=ax.transAxes)
-            ax.set_xlabel(label)
-            ax.set_ylabel("samples")
-        fig.suptitle(
-            f"{study.problem.name}: {r.count} samples, {counts['complete']} complete, "
-            f"{counts['chart_exit']} left the chart, {counts['plant_failure']} plant failures",
-            fontsize=8,
-        )
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=dpi)
-        plt.close(fig)
-    return buf.getvalue()
-
-
 def write_study(study: Study, out_dir: Path) -> dict[str, Any]:
     """Write sweep.csv, sweep.json and sweep.png atomically (rendered first); return the summary."""
     t0 = time.perf_counter()
-    png = histogram_png(study)
+    png = histogram_png(study.result, study.problem.name)
     table = study_table(study)
     study.timings["write"] = time.perf_counter() - t0
     summ = study_summary(study)

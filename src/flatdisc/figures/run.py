@@ -4,12 +4,16 @@ and references. Sized for a two-column paper (7.16 in wide), 8 pt text."""
 
 from __future__ import annotations
 
-import io
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..simulation.closed_loop import ClosedLoopResult
+from .render import render_png
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def _tex(latex: str) -> str:
@@ -39,20 +43,15 @@ def figure_png(
     dpi: int = 200,
 ) -> bytes:
     """The figure as PNG bytes (nothing is written here)."""
-    import matplotlib
+    from matplotlib import rcParams
+    from matplotlib.lines import Line2D
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rc = {"font.size": 8, "axes.titlesize": 8, "legend.fontsize": 7, "axes.labelsize": 8, "lines.linewidth": 1.0}
-    with plt.rc_context(rc):
-        fig, axes = plt.subplots(2, 2, figsize=(7.16, 5.2), constrained_layout=True)
+    def draw(fig: Figure) -> None:
+        axes = fig.subplots(2, 2)
         t = result.t
-        colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        colors = rcParams["axes.prop_cycle"].by_key()["color"]
 
         ax = axes[0, 0]
-        from matplotlib.lines import Line2D
-
         handles = []
         for i, name in enumerate(state_names):
             c = colors[i % len(colors)]
@@ -100,7 +99,5 @@ def figure_png(
 
         status = "" if result.complete else "  —  INCOMPLETE: left the chart"
         fig.suptitle(title + status)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=dpi)
-        plt.close(fig)
-    return buf.getvalue()
+
+    return render_png(draw, figsize=(7.16, 5.2), dpi=dpi)

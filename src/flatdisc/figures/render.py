@@ -1,0 +1,42 @@
+"""One PNG rendering path for every figure: a :class:`matplotlib.figure.Figure` on a
+:class:`~matplotlib.backends.backend_agg.FigureCanvasAgg` (no pyplot, no ``matplotlib.use``)."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+PAPER_RC: dict[str, Any] = {
+    "font.size": 8,
+    "axes.titlesize": 8,
+    "legend.fontsize": 7,
+    "axes.labelsize": 8,
+    "lines.linewidth": 1.0,
+}
+
+
+def render_png(
+    draw: Callable[[Figure], None],
+    *,
+    figsize: tuple[float, float],
+    dpi: int = 200,
+    rc: Mapping[str, Any] | None = None,
+) -> bytes:
+    """PNG bytes of a constrained-layout figure of size ``figsize`` (inches) that ``draw``
+    fills; ``rc`` (default :data:`PAPER_RC`, 8 pt text) applies while drawing and saving."""
+    # matplotlib is loaded lazily: importing the library must not pay for it
+    from matplotlib import rc_context
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    with rc_context(dict(PAPER_RC if rc is None else rc)):
+        fig = Figure(figsize=figsize, layout="constrained")
+        FigureCanvasAgg(fig)
+        draw(fig)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()

@@ -1,0 +1,49 @@
+"""The histograms of ``flatdisc sweep`` (``sweep.png``)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..simulation.sweep import COMPLETE, SweepResult
+from .render import render_png
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+
+def histogram_png(result: SweepResult, name: str, dpi: int = 150) -> bytes:
+    """Two histograms over the samples, on logarithmic bins: the final tracking error
+    maxᵢ |φᵢ − φᵢ*| (max over the flat outputs) and the max relative model error
+    ‖x[k] − x(kh)‖/‖x(kh)‖, complete samples only; exits are counted in the title."""
+    r = result
+    ok = np.array([s == COMPLETE for s in r.status], dtype=bool)
+    counts = r.counts()
+    data = [
+        (r.tracking_error_final.max(axis=1)[ok], r"final tracking error $\max_i |\varphi_i - \varphi_i^*|$"),
+        (r.relative_error_max[ok], r"max relative model error $\|x[k]-x(kh)\|/\|x(kh)\|$"),
+    ]
+
+    def draw(fig: Figure) -> None:
+        axes = fig.subplots(1, 2)
+        for ax, (vals, label) in zip(axes, data, strict=True):
+            vals = vals[vals > 0]
+            if vals.size:
+                lo, hi = np.log10(vals.min()), np.log10(vals.max())
+                if hi - lo < 1e-9:
+                    lo, hi = lo - 0.5, hi + 0.5
+                ax.hist(vals, bins=np.logspace(lo, hi, 30), color="C0")
+                ax.set_xscale("log")
+            else:
+                ax.text(0.5, 0.5, "no complete samples", ha="center", va="center", transform=ax.transAxes)
+            ax.set_xlabel(label)
+            ax.set_ylabel("samples")
+        fig.suptitle(
+            f"{name}: {r.count} samples, {counts['complete']} complete, "
+            f"{counts['chart_exit']} left the chart, {counts['plant_failure']} plant failures",
+            fontsize=8,
+        )
+
+    rc = {"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8}
+    return render_png(draw, figsize=(7.16, 2.6), dpi=dpi, rc=rc)

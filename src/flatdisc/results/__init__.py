@@ -1,1 +1,0 @@
-"""Results: summaries, files (written atomically) and figures."""
