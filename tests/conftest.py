@@ -6,7 +6,7 @@ import pytest
 
 import flatdisc as fd
 from flatdisc.cli import bundled_example
-from flatdisc.model.config import from_dict
+from flatdisc.config import from_dict
 
 UNICYCLE = {
     "name": "unicycle",

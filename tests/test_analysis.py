@@ -22,9 +22,9 @@ from flatdisc.analysis import (
 )
 from flatdisc.analysis.symbolic_linear import symbolic_flat_output_rows
 from flatdisc.cli import bundled_example
+from flatdisc.config import from_dict, load
 from flatdisc.errors import RefusalError
 from flatdisc.maps import Alpha, Exact
-from flatdisc.model.config import from_dict, load
 
 
 def symbolic_h(name: str, **changes):

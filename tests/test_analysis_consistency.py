@@ -25,8 +25,8 @@ from flatdisc.analysis import (
 )
 from flatdisc.analysis.generic import Backend, NumericalError
 from flatdisc.analysis.report import _verdict
+from flatdisc.config import load
 from flatdisc.errors import RefusalError
-from flatdisc.model.config import load
 
 DATA = Path(__file__).parent / "data"
 FLEX = DATA / "flexjoint.toml"

@@ -69,7 +69,7 @@ def test_catalog_unicycle_and_pvtol_verify(unicycle_problem, pvtol_problem):
 
 
 def test_symbolic_parameter_is_kept_symbolic(pvtol_problem):
-    from flatdisc.model.config import from_dict
+    from flatdisc.config import from_dict
     from tests.conftest import PVTOL
 
     data = {**PVTOL, "parameters": {"eps": "symbolic"}}

@@ -14,7 +14,7 @@ import sympy as sp
 
 import flatdisc as fd
 from flatdisc.cli import main
-from flatdisc.model.config import from_dict
+from flatdisc.config import from_dict
 from flatdisc.scheme.codegen import VectorFunction
 
 from .test_codegen_property import CC, CModels, call

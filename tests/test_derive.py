@@ -11,7 +11,7 @@ import sympy as sp
 import flatdisc as fd
 from flatdisc.certificate.derive import derive
 from flatdisc.cli import bundled_example, main
-from flatdisc.model.config import from_dict
+from flatdisc.config import from_dict
 from flatdisc.studies.experiment import run_experiment, summary
 
 from .conftest import PVTOL, UNICYCLE

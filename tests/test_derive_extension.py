@@ -12,8 +12,8 @@ import sympy as sp
 
 import flatdisc as fd
 from flatdisc.certificate.derive import _Algebra, derive
+from flatdisc.config import from_dict, load, read_toml
 from flatdisc.io.progress import StderrProgress
-from flatdisc.model.config import from_dict, load, read_toml
 
 DATA = Path(__file__).parent / "data"
 

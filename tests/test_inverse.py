@@ -16,9 +16,9 @@ import sympy as sp
 
 import flatdisc as fd
 from flatdisc.cli import bundled_example
+from flatdisc.config import from_dict
 from flatdisc.export import write_c
 from flatdisc.maps import Exact
-from flatdisc.model.config import from_dict
 from flatdisc.scheme.codegen import VectorFunction
 from flatdisc.scheme.inverse import PhiInverse, solve_closed_form
 

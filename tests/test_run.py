@@ -14,8 +14,8 @@ import pytest
 import flatdisc as fd
 from flatdisc.cli import bundled_example, main
 from flatdisc.control.gain import closed_loop_eigenvalues, tracking_gain
+from flatdisc.control.spec import ControllerSpec
 from flatdisc.maps import Alpha, Exact
-from flatdisc.model.config import ControllerSpec
 from flatdisc.studies.experiment import run_experiment, summary
 
 SEED = bundled_example("seed").read_text()

@@ -13,7 +13,7 @@ import sympy as sp
 import flatdisc as fd
 from flatdisc.certificate import zero_test
 from flatdisc.certificate.zero_test import degree_bound, eval_exact
-from flatdisc.model.config import from_dict
+from flatdisc.config import from_dict
 
 
 def _scalar(dynamics, coordinates, *, parameters=None, name="t", states=("x1", "x2"), inputs=("u",), feedback=("v",)):

@@ -5,6 +5,7 @@ F_h → flat tracking controller → closed-loop simulation → results.
 """
 
 from .certificate.verify import VerifiedCertificate, verify
+from .config import Problem, load
 from .errors import (
     ChartError,
     ConfigError,
@@ -20,7 +21,6 @@ from .errors import (
     UnstableGainError,
 )
 from .maps import Alpha, Custom, DiscretizationMap, Exact
-from .model.config import Problem, load
 from .model.system import Certificate, ContinuousSystem, symbols
 from .scheme.lifted import DiscreteModel, discretize
 from .scheme.linear_scheme import LinearScheme, discretize_linear

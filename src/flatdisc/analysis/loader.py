@@ -23,8 +23,8 @@ from typing import Any
 
 import sympy as sp
 
+from ..config.reader import _declare, _Reader, read_header, read_toml
 from ..errors import ConfigError
-from ..model.config import _declare, _Reader, read_header, read_toml
 from ..model.system import ContinuousSystem
 from .discrete import DiscreteSystem
 

@@ -20,8 +20,8 @@ from typing import Any
 import sympy as sp
 
 from ..certificate.verify import verify
+from ..config import Problem, from_dict
 from ..errors import ConfigError
-from ..model.config import Problem, from_dict
 from ..model.expressions import parse_expression
 from .construction import construct_flat_output
 from .discrete import DiscreteSystem

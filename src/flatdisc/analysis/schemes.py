@@ -22,9 +22,9 @@ import numpy as np
 import sympy as sp
 
 from ..certificate.verify import VerifiedCertificate, verify
+from ..config import Problem
 from ..errors import ConfigError, RefusalError
 from ..maps import DiscretizationMap
-from ..model.config import Problem
 from ..model.expressions import as_expr
 from ..model.system import ContinuousSystem
 from ..scheme.inverse import solve_closed_form

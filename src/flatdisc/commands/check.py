@@ -36,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..certificate.verify import verify
-    from ..model.config import load
+    from ..config import load
     from ..studies.report import check_report, format_check
 
     lines = StatusLines(f"flatdisc check {args.config.name}")

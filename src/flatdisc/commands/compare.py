@@ -25,11 +25,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import sympy as sp
 
+    from ..config import load
     from ..errors import ConfigError
     from ..examples_path import bundled_example
     from ..io.files import json_text
     from ..io.progress import Progress, StderrProgress
-    from ..model.config import load
     from ..studies.compare import compare, total_ticks
     from ..studies.comparison import markdown_table, write_comparison
     from ..studies.experiment import prepare

@@ -19,11 +19,11 @@ def run(args: argparse.Namespace) -> int:
     import sympy as sp
 
     from ..certificate.derive import derive
+    from ..config import load, read_toml
     from ..errors import ConfigError
     from ..io.files import atomic_write_text
     from ..io.progress import StderrProgress
     from ..io.toml_writer import dumps
-    from ..model.config import load, read_toml
 
     problem = load(args.config)
     system = problem.system
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _flat_outputs_text(path: Path) -> list[str]:
-    from ..model.config import read_toml
+    from ..config import read_toml
 
     raw, _ = read_toml(path)
     return list(raw["linearization"]["flat_outputs"])

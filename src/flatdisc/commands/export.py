@@ -37,8 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..config import load
     from ..export.c import write_c
-    from ..model.config import load
 
     config = args.config if args.config is not None else bundled_example("seed")
     problem = load(config)

@@ -55,9 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..config import load
     from ..errors import ConfigError
     from ..io.files import json_text
-    from ..model.config import load
     from ..studies.monte_carlo import read_initial_states, run_study, write_study
 
     config = args.config if args.config is not None else bundled_example("seed")

@@ -12,7 +12,7 @@ import warnings
 import numpy as np
 
 from ..errors import ConfigError, UnstableGainError
-from ..model.config import ControllerSpec
+from .spec import ControllerSpec
 
 
 def tracking_gain(spec: ControllerSpec, A_h: np.ndarray, B_h: np.ndarray) -> np.ndarray:

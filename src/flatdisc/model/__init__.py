@@ -1,1 +1,1 @@
-"""Symbolic models and their loading from TOML."""
+"""Symbolic models (continuous systems, certificates) and the restricted expression parser."""

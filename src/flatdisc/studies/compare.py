@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 
 from ..certificate.verify import VerifiedCertificate
+from ..config import Problem
 from ..control.gain import closed_loop_eigenvalues, tracking_gain
 from ..control.reference import continuous_nominal, discrete_reference
 from ..errors import ChartError, ConfigError
 from ..maps import Alpha, DiscretizationMap, Exact
-from ..model.config import Problem
 from ..model.system import ContinuousSystem
 from ..scheme.lifted import DiscreteModel
 from ..simulation.closed_loop import ClosedLoopResult, simulate

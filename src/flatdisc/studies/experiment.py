@@ -13,13 +13,13 @@ import numpy as np
 import sympy as sp
 
 from ..certificate.verify import VerifiedCertificate, verify
+from ..config import Problem, load
 from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
 from ..control.reference import DiscreteReference, discrete_reference
 from ..errors import ChartError, ConfigError
 from ..figures.run import figure_png
 from ..io.files import atomic_write_bytes, atomic_write_text, csv_text, json_text
 from ..io.progress import Progress
-from ..model.config import Problem, load
 from ..scheme.lifted import DiscreteModel, discretize
 from ..simulation.closed_loop import ClosedLoopResult, check_initial_state, simulate, tracking_verdict
 from ..simulation.plant import Plant

@@ -19,12 +19,12 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
+from ..config import Problem, read_text
 from ..control.reference import discrete_reference
 from ..errors import ConfigError
 from ..figures.sweep import histogram_png
 from ..io.files import atomic_write_bytes, atomic_write_text, csv_text, json_text
 from ..io.progress import Progress
-from ..model.config import Problem, read_text
 from ..simulation.sweep import COMPLETE, SweepResult, box_samples, sweep
 from .experiment import prepare
 

@@ -8,7 +8,7 @@ import numpy as np
 import sympy as sp
 
 from ..certificate.verify import VerifiedCertificate
-from ..model.config import Problem
+from ..config import Problem
 from ..scheme.linear_scheme import discretize_linear
 
 

@@ -10,7 +10,7 @@ from typing import Any
 from ..analysis import discretize_problem, forward_flatness
 from ..analysis.generic import numerical
 from ..certificate.verify import VerifiedCertificate
-from ..model.config import Problem
+from ..config import Problem
 from .compare import SCHEMES
 
 

@@ -1,0 +1,42 @@
+"""What a config file declares: the :class:`Problem` (system, certificate, map, step,
+reference, controller, simulation) and the :class:`SimulationSpec` of its experiment."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+from ..control.spec import ControllerSpec
+from ..maps import DiscretizationMap
+from ..model.system import Certificate, ContinuousSystem
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    horizon: float
+    initial_state: tuple[float, ...]
+    initial_compensator: tuple[float, ...]
+    reset_every: int
+    method: str = "RK45"
+    rtol: float = 1e-10
+    atol: float = 1e-12
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Everything a config file declares."""
+
+    name: str
+    source: str
+    system: ContinuousSystem
+    certificate: Certificate
+    map: DiscretizationMap
+    h: float | sp.Symbol  # a positive Symbol when [parameters] h = "symbolic"
+    reference: tuple[sp.Expr, ...] | None = None
+    time: sp.Symbol = field(default_factory=lambda: sp.Symbol("t", real=True))
+    controller: ControllerSpec | None = None
+    simulation: SimulationSpec | None = None
+    state_units: tuple[str, ...] | None = None
+    input_units: tuple[str, ...] | None = None
+    derived: bool = False  # the certificate was derived from flat outputs alone

@@ -1,0 +1,210 @@
+"""Reading TOML config and data files: bounded, UTF-8, located ConfigErrors; typed
+access to tables (:class:`_Reader`), symbol declarations and the ``name``/``[parameters]``
+header shared by continuous configs and ``[discrete_system]`` files."""
+
+from __future__ import annotations
+
+import math
+import stat
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import sympy as sp
+
+from ..errors import ConfigError
+from ..model.expressions import RESERVED, parse_expression
+
+
+class _Reader:
+    """Typed access to a TOML table with located error messages."""
+
+    def __init__(self, source: str, data: Mapping[str, Any], section: str = "") -> None:
+        self.source, self.data, self.section = source, data, section
+
+    def where(self, key: str, index: int | None = None) -> str:
+        sec = f"[{self.section}] " if self.section else ""
+        idx = f"[{index}]" if index is not None else ""
+        return f"{self.source}: {sec}{key}{idx}"
+
+    def table(self, key: str, *, required: bool = True) -> _Reader | None:
+        value = self.data.get(key)
+        if value is None:
+            if required:
+                raise ConfigError(f"{self.source}: missing section [{key}]")
+            return None
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{self.where(key)}: expected a table")
+        name = f"{self.section}.{key}" if self.section else key
+        return _Reader(self.source, value, name)
+
+    def only(self, *allowed: str) -> None:
+        """A ConfigError for a key this table does not define (a typo would be ignored)."""
+        unknown = sorted(set(self.data) - set(allowed))
+        if unknown:
+            kind = "section" if isinstance(self.data[unknown[0]], Mapping) and not self.section else "key"
+            raise ConfigError(f"{self.where(unknown[0])}: unknown {kind} (allowed: {', '.join(allowed)})")
+
+    def get(self, key: str, default: Any = ...) -> Any:
+        if key not in self.data:
+            if default is ...:
+                raise ConfigError(f"{self.where(key)}: missing key")
+            return default
+        return self.data[key]
+
+    def str_list(self, key: str, *, required: bool = True, length: int | None = None) -> list[str]:
+        value = self.get(key, ... if required else None)
+        if value is None:
+            return []
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{self.where(key)}: expected a list of strings")
+        if length is not None and len(value) != length:
+            raise ConfigError(f"{self.where(key)}: has {len(value)} entries, expected {length}")
+        return value
+
+    def exprs(self, key: str, symbols: Mapping[str, sp.Symbol], *, length: int | None = None, required: bool = True):
+        value = self.get(key, ... if required else None)
+        if value is None:
+            return None
+        if not isinstance(value, list):
+            raise ConfigError(f"{self.where(key)}: expected a list of expressions")
+        if length is not None and len(value) != length:
+            raise ConfigError(f"{self.where(key)}: has {len(value)} entries, expected {length}")
+        return tuple(parse_expression(v, symbols, where=self.where(key, i)) for i, v in enumerate(value))
+
+    def number(self, key: str, default: Any = ..., *, positive: bool = False, nonneg: bool = False) -> float:
+        value = self.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{self.where(key)}: expected a finite number, got {value!r}")
+        if positive and value <= 0:
+            raise ConfigError(f"{self.where(key)}: must be positive, got {value}")
+        if nonneg and value < 0:
+            raise ConfigError(f"{self.where(key)}: must be non-negative, got {value}")
+        return float(value)
+
+    def numbers(self, key: str, *, length: int | None = None, default: Any = ...) -> tuple[float, ...]:
+        value = self.get(key, default)
+        if value is None:
+            return None  # type: ignore[return-value]
+        if not isinstance(value, list) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
+        ):
+            raise ConfigError(f"{self.where(key)}: expected a list of finite numbers, got {value!r}")
+        if length is not None and len(value) != length:
+            raise ConfigError(f"{self.where(key)}: has {len(value)} entries, expected {length}")
+        return tuple(float(v) for v in value)
+
+    def matrix(self, key: str, value: Any = ..., *, shape: tuple[int | None, int | None] = (None, None)):
+        if value is ...:
+            value = self.get(key)
+        rows, cols = shape
+        ok = isinstance(value, list) and value and all(isinstance(r, list) for r in value)
+        if ok:
+            widths = {len(r) for r in value}
+            ok = len(widths) == 1 and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for r in value for x in r
+            )
+        if not ok:
+            raise ConfigError(f"{self.where(key)}: expected a matrix (list of equally long lists of numbers)")
+        if (rows is not None and len(value) != rows) or (cols is not None and len(value[0]) != cols):
+            raise ConfigError(
+                f"{self.where(key)}: has shape {len(value)}×{len(value[0])}, expected {rows or '?'}×{cols or '?'}"
+            )
+        return tuple(tuple(float(x) for x in r) for r in value)
+
+
+def _declare(
+    reader: _Reader, key: str, names: list[str], taken: dict[str, sp.Symbol], **assumptions
+) -> tuple[sp.Symbol, ...]:
+    out = []
+    for i, name in enumerate(names):
+        if not name.isidentifier() or name.startswith("_"):
+            raise ConfigError(
+                f"{reader.where(key, i)}: '{name}' is not a valid symbol name (a letter, then letters, digits, _)"
+            )
+        if name in RESERVED:
+            raise ConfigError(f"{reader.where(key, i)}: '{name}' is the name of a function or constant")
+        if name in taken:
+            raise ConfigError(f"{reader.where(key, i)}: symbol '{name}' is declared twice")
+        sym = sp.Symbol(name, **(assumptions or {"real": True}))
+        taken[name] = sym
+        out.append(sym)
+    return tuple(out)
+
+
+def read_toml(path: str | Path) -> tuple[dict[str, Any], str]:
+    """(parsed data, file name) of a TOML file, with located ConfigErrors."""
+    return tomllib_loads(read_text(path), Path(path).name), Path(path).name
+
+
+MAX_FILE_BYTES = 4_000_000  # a config or data file larger than this is not one of ours
+
+
+def read_text(path: str | Path, *, what: str = "config file") -> str:
+    """The UTF-8 text of a regular file of reasonable size, or a located ConfigError
+    (never a hang on /dev/zero or a pipe, never a decode traceback)."""
+    path = Path(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(f"{path}: not a regular file (a {what} is expected)")
+    if st.st_size > MAX_FILE_BYTES:
+        raise ConfigError(f"{path}: {st.st_size} bytes is too large for a {what}")
+    try:
+        with path.open("rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ConfigError(f"{path}: too large for a {what}")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a UTF-8 text file (a {what} is expected)") from None
+
+
+def tomllib_loads(text: str, source: str) -> dict[str, Any]:
+    """Parsed TOML with a located ConfigError."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: invalid TOML: {exc}") from None
+
+
+def read_header(
+    root: _Reader, taken: dict[str, sp.Symbol], *, step_symbol: bool = True
+) -> tuple[str, dict[sp.Symbol, float | None], sp.Symbol | None]:
+    """``name`` and ``[parameters]``: (name, parameters, the step symbol if h = "symbolic").
+
+    With ``step_symbol`` false, a parameter named h is an ordinary parameter.
+    """
+    name = root.get("name", Path(root.source).stem)
+    if not isinstance(name, str):
+        raise ConfigError(f"{root.where('name')}: expected a string")
+    params: dict[sp.Symbol, float | None] = {}
+    h_symbol: sp.Symbol | None = None
+    ptab = root.table("parameters", required=False)
+    if ptab is None:
+        return name, params, None
+    for pname, value in ptab.data.items():
+        if pname == "h" and step_symbol:
+            # the step kept symbolic, so that "for every h > 0" can be decided
+            if value != "symbolic":
+                raise ConfigError(
+                    f'{ptab.where("h")}: only h = "symbolic" belongs here; a numeric h goes in [discretization]'
+                )
+            h_symbol = sp.Symbol("h", positive=True)
+            taken["h"] = h_symbol
+        elif value == "symbolic":
+            (sym,) = _declare(ptab, pname, [pname], taken, positive=True)
+            params[sym] = None
+        else:
+            val = ptab.number(pname)
+            (sym,) = _declare(ptab, pname, [pname], taken, real=True)
+            params[sym] = val
+    return name, params, h_symbol
