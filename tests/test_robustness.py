@@ -71,7 +71,27 @@ def test_unwritable_output_is_exit_2(capsys, tmp_path, where):
     (tmp_path / "afile").write_text("x")
     code, _, err = cli(capsys, "run", "--out", str(tmp_path / where))
     assert code == 2
-    one_error_line(err, "OutputError")
+    one_error_line(err, "argument --out: cannot write")
+
+
+@pytest.mark.parametrize("command", ["run", "sweep", "compare", "export"])
+def test_output_folder_is_checked_before_the_config_is_read(capsys, tmp_path, command):
+    # the config does not exist: the --out error proves the check ran before any loading
+    (tmp_path / "afile").write_text("x")
+    extra = {"sweep": ["--samples", "2"], "export": ["--lang", "c"]}.get(command, [])
+    code, _, err = cli(capsys, command, str(tmp_path / "missing.toml"), *extra, "--out", str(tmp_path / "afile"))
+    assert code == 2
+    one_error_line(err, "argument --out")
+    assert "missing.toml" not in err
+
+
+def test_library_writes_to_a_file_path_are_an_output_error(tmp_path):
+    from flatdisc.errors import OutputError
+    from flatdisc.io.files import atomic_write_text
+
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(OutputError):
+        atomic_write_text(tmp_path / "afile" / "sub.txt", "y")
 
 
 def test_failing_certificate_is_one_line(capsys, tmp_path):
@@ -90,7 +110,12 @@ def test_failing_certificate_is_one_line(capsys, tmp_path):
         (["analyze", str(bundled_example("seed")), "--seed", "-1"], "--seed"),
         (["sweep", "--samples", "5", "--seed", "-1"], "--seed"),
         (["sweep", "--samples", "1000000000"], "--samples"),
+        (["sweep", "--samples", "2", "--radius", "inf"], "--radius"),
+        (["sweep", "--samples", "2", "--substeps", "0"], "--substeps"),
+        (["sweep", "--samples", "2", "--check", "-1"], "--check"),
+        (["analyze", str(bundled_example("seed")), "--precision", "8"], "--precision"),
         (["compare", "--levels", "30"], "--levels"),
+        (["compare", "--levels", "three"], "--levels"),
     ],
 )
 def test_bad_options_exit_2(capsys, tmp_path, argv, fragment):

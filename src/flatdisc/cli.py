@@ -12,6 +12,7 @@ import os
 import sys
 import warnings
 from collections.abc import Sequence
+from typing import NoReturn
 
 from . import __version__
 from .errors import FlatdiscError
@@ -22,8 +23,16 @@ __all__ = ["bundled_example", "main"]
 COMMANDS = ("check", "run", "derive", "analyze", "compare", "sweep", "export")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors (a missing argument, a value its ``type=`` function of
+    :mod:`flatdisc.commands.options` rejects) as one line on stderr and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flatdisc", description="Flatness-preserving discretization of flat systems.")
+    parser = _Parser(prog="flatdisc", description="Flatness-preserving discretization of flat systems.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and numerical warnings")
     parser.add_argument("--version", action="version", version=f"flatdisc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)

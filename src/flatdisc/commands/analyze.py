@@ -7,6 +7,8 @@ import json
 import time
 from pathlib import Path
 
+from .options import integer
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -26,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="for euler/rk4: discretize x' = f(x, u) (original) or ξ' = F(ξ, v) of the certificate (extended, default)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the random points of the generic-rank decisions")
+    p.add_argument("--seed", type=integer(0), default=0, help="seed of the random points of the generic-rank decisions")
     p.add_argument(
         "--candidate",
         action="append",
@@ -34,7 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="EXPR",
         help="a component of a candidate flat output to check (repeat once per input)",
     )
-    p.add_argument("--precision", type=int, default=None, help="decimal digits of the arithmetic (default: adaptive)")
+    p.add_argument(
+        "--precision", type=integer(16, 200), default=None, help="decimal digits of the arithmetic (default: adaptive)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -61,13 +65,8 @@ def process_seconds(fallback_start: float) -> float:
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     from ..analysis.report import analyze_file, format_report
-    from ..errors import ConfigError
     from ..io.progress import StderrProgress
 
-    if args.seed < 0:
-        raise ConfigError(f"--seed must be a non-negative integer, got {args.seed}")
-    if args.precision is not None and not 16 <= args.precision <= 200:
-        raise ConfigError(f"--precision must lie in [16, 200], got {args.precision}")
     report = analyze_file(
         args.config,
         scheme=args.scheme,

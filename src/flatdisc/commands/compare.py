@@ -7,17 +7,19 @@ import sys
 import time
 from pathlib import Path
 
+from .options import integer, output_folder
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("compare", help="compare the flat schemes with Euler and RK4: order, flatness, tracking, cost")
     p.add_argument("config", type=Path, nargs="?", default=None, help="config file (default: the bundled seed example)")
     p.add_argument(
-        "--out", type=Path, default=Path("flatdisc-compare"), help="output folder (default: ./flatdisc-compare)"
+        "--out", type=output_folder, default="flatdisc-compare", help="output folder (default: ./flatdisc-compare)"
     )
     p.add_argument("--json", action="store_true", help="print compare.json on stdout")
     p.add_argument("--markdown", action="store_true", help="print the comparison as a Markdown table")
     p.add_argument(
-        "--levels", type=int, default=5, help="number of step sizes, halving from the config's h (default 5)"
+        "--levels", type=integer(2, 10), default=5, help="number of step sizes, halving from the config's h (default 5)"
     )
     p.set_defaults(func=run)
 
@@ -26,7 +28,6 @@ def run(args: argparse.Namespace) -> int:
     import sympy as sp
 
     from ..config import load
-    from ..errors import ConfigError
     from ..examples_path import bundled_example
     from ..io.files import json_text
     from ..io.progress import Progress, StderrProgress
@@ -36,8 +37,6 @@ def run(args: argparse.Namespace) -> int:
     from ..studies.verdicts import scheme_verdicts
     from .analyze import process_seconds
 
-    if not 2 <= args.levels <= 10:
-        raise ConfigError(f"--levels must lie in [2, 10] (each level halves h and doubles the work), got {args.levels}")
     t0 = time.perf_counter()
     problem = load(args.config if args.config is not None else bundled_example("seed"))
     say = StderrProgress("compare")

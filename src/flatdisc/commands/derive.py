@@ -6,12 +6,16 @@ import argparse
 import json
 from pathlib import Path
 
+from .options import output_file
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("derive", help="derive compensator, feedback and coordinates from the flat outputs")
     p.add_argument("config", type=Path, help="a config whose [linearization] gives flat_outputs only")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--write", type=Path, metavar="OUT.toml", help="write a complete config that check and run accept")
+    p.add_argument(
+        "--write", type=output_file, metavar="OUT.toml", help="write a complete config that check and run accept"
+    )
     p.set_defaults(func=run)
 
 

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..examples_path import bundled_example
+from .options import output_folder
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("config", type=Path, nargs="?", default=None, help="config file (default: the bundled seed example)")
     p.add_argument("--lang", choices=("c",), required=True, help="target language (c: C99)")
     p.add_argument(
-        "--out", type=Path, default=Path("flatdisc-export"), help="output folder (default: ./flatdisc-export)"
+        "--out", type=output_folder, default="flatdisc-export", help="output folder (default: ./flatdisc-export)"
     )
     p.add_argument(
         "--inverse",

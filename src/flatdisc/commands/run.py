@@ -11,12 +11,13 @@ import sys
 from pathlib import Path
 
 from ..examples_path import bundled_example
+from .options import output_folder
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the flat tracking experiment and write summary, trajectory and figure")
     p.add_argument("config", type=Path, nargs="?", default=None, help="config file (default: the bundled seed example)")
-    p.add_argument("--out", type=Path, default=Path("flatdisc-out"), help="output folder (default: ./flatdisc-out)")
+    p.add_argument("--out", type=output_folder, default="flatdisc-out", help="output folder (default: ./flatdisc-out)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--allow-unstable", action="store_true", help="run even if A_h + B_h K is not Schur stable")
     p.add_argument("--strict", action="store_true", help="exit 3 (TrackingError) when the tracking does not converge")

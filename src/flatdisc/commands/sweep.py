@@ -4,11 +4,11 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
 from ..examples_path import bundled_example
+from .options import integer, output_folder, real
 
 MAX_SAMPLES = 1_000_000  # the batched loop holds all samples in memory at once
 
@@ -29,10 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("config", type=Path, nargs="?", default=None, help="config file (default: the bundled seed example)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--initial-states", type=Path, metavar="FILE", help="CSV file, one initial state per row")
-    src.add_argument("--samples", type=int, metavar="N", help="draw N initial states from a box")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random draw (default 0)")
+    src.add_argument("--samples", type=integer(1, MAX_SAMPLES), metavar="N", help="draw N initial states from a box")
+    p.add_argument("--seed", type=integer(0), default=0, help="seed of the random draw (default 0)")
     p.add_argument(
-        "--radius", type=float, default=0.05, help="half-width of the box around initial_state (default 0.05)"
+        "--radius", type=real(0.0), default=0.05, help="half-width of the box around initial_state (default 0.05)"
     )
     p.add_argument(
         "--integrator",
@@ -40,15 +40,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="rk4",
         help="plant integrator: batched fixed-step RK4 (default) or solve_ivp per sample (the plant of `run`)",
     )
-    p.add_argument("--substeps", type=int, default=4, help="RK4 steps per sample interval (default 4)")
+    p.add_argument("--substeps", type=integer(1, 10_000), default=4, help="RK4 steps per sample interval (default 4)")
     p.add_argument(
         "--check",
-        type=int,
+        type=integer(0),
         default=2,
         metavar="M",
         help="with rk4: rerun the first M samples with solve_ivp and report the difference (default 2; 0 skips)",
     )
-    p.add_argument("--out", type=Path, default=Path("flatdisc-out"), help="output folder (default: ./flatdisc-out)")
+    p.add_argument("--out", type=output_folder, default="flatdisc-out", help="output folder (default: ./flatdisc-out)")
     p.add_argument("--json", action="store_true", help="print sweep.json to stdout")
     p.add_argument("--allow-unstable", action="store_true", help="run even if A_h + B_h K is not Schur stable")
     p.set_defaults(func=run)
@@ -56,23 +56,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..config import load
-    from ..errors import ConfigError
     from ..io.files import json_text
     from ..studies.monte_carlo import read_initial_states, run_study, write_study
 
     config = args.config if args.config is not None else bundled_example("seed")
-    if args.samples is not None and not 1 <= args.samples <= MAX_SAMPLES:
-        raise ConfigError(f"--samples must be an integer from 1 to {MAX_SAMPLES}, got {args.samples}")
-    if args.seed < 0:
-        raise ConfigError(f"--seed must be a non-negative integer, got {args.seed}")
-    if not (args.radius >= 0 and math.isfinite(args.radius)):
-        raise ConfigError(f"--radius must be a non-negative number, got {args.radius}")
-    if args.substeps > 10_000:
-        raise ConfigError(f"--substeps must be at most 10000, got {args.substeps}")
-    if args.substeps < 1:
-        raise ConfigError(f"--substeps must be a positive integer, got {args.substeps}")
-    if args.check < 0:
-        raise ConfigError(f"--check must be non-negative, got {args.check}")
     problem = load(config)
     initial, source = None, None
     if args.initial_states is not None:
