@@ -131,6 +131,14 @@ def test_leaving_the_chart_returns_a_code_and_writes_nothing(seed):
     assert not ok and code != 0 and np.all(out == 12345.0)
 
 
+def test_error_codes_and_texts_are_the_chart_exits(seed):
+    """The C codes and flatdisc_strerror texts are generated from ChartExit (one encoding)."""
+    _, _, c = seed
+    for kind in ChartExit:
+        assert ERROR_CODES[kind.c_name] == (int(kind), kind.message)
+        assert c.lib.flatdisc_strerror(int(kind)).decode() == kind.message
+
+
 def test_newton_inverse_unicycle(unicycle_problem, tmp_path):
     vc = fd.verify(unicycle_problem.system, unicycle_problem.certificate)
     model = fd.discretize(vc, unicycle_problem.map, unicycle_problem.h, inverse="newton")

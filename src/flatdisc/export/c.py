@@ -20,16 +20,23 @@ Functions (n = FLATDISC_NXI, m = FLATDISC_NV = FLATDISC_NU):
     const char *flatdisc_strerror(int code);
 
 Functions returning ``int`` return FLATDISC_OK (0) on success and a positive
-FLATDISC_ERR_* code where the model leaves its chart (a negative discriminant or a
-vanishing denominator of the closed-form inverse, a failed round trip Φ(ξ⁺) ≈ z, Newton
-not converging or meeting a singular DΦ, a vanishing denominator of ψ, a non-finite
-value); they then leave their output untouched, never writing NaN. The acceptance tests
-are those of the Python implementation (thresholds 1e-12 on denominators, 1e-8(1+‖z‖∞)
-on the round trip; Newton: tolerance 1e-13(1+‖z‖∞), at most 60 iterations, backtracking
-line search of 30 halvings, then up to two polishing Newton steps, each kept only if it
-lowers the residual, so the result is Φ⁻¹(z) to rounding). One difference: Python declares
-DΦ singular when its 2-norm condition number exceeds 1e12, C when its 1-norm condition
-number (exact, from an LU factorisation with partial pivoting) does.
+FLATDISC_ERR_* code where the model leaves its chart; they then leave their output
+untouched, never writing NaN. The codes and the texts of ``flatdisc_strerror`` are those
+of :class:`flatdisc.chart_exit.ChartExit`, which the Python model returns too. The
+acceptance tests and the Newton iteration are the Python implementation's, with the
+thresholds of :mod:`flatdisc.scheme.tolerances`, read here: a denominator of the closed
+form or of ψ counts as zero below 1e-12, the closed form's round trip must meet
+‖Φ(ξ) − z‖∞ ≤ 1e-8(1 + ‖z‖∞); Newton (the template ``templates/newton.c``): tolerance
+1e-13(1 + ‖z‖∞), at most 60 iterations, DΦ singular when not finite or when its 1-norm
+condition number exceeds 1e12 (exact, from the LU factorisation with partial pivoting;
+Python computes the same κ₁ from DΦ⁻¹), a backtracking line search of 30 halvings with
+sufficient decrease, an iterate without a descent step accepted within 100·tol, then up
+to two polishing steps with the factors of the last iteration, each kept only if it lowers
+the residual, so the result is Φ⁻¹(z) to rounding. ``tests/test_export.py`` checks the
+exported functions against the Python model to 1e-12, and ``tests/test_newton_rule.py``
+the Newton outcome of C and Python on both sides of the stall threshold.
+
+Each C function has its emitter below; :func:`c_sources` puts them together.
 """
 
 from __future__ import annotations
@@ -39,126 +46,64 @@ from pathlib import Path
 
 import numpy as np
 import sympy as sp
-from sympy.printing.c import C99CodePrinter
-from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
-from ..errors import ConfigError
+from ..chart_exit import ChartExit
 from ..io.files import atomic_write_text
-from ..scheme.codegen import FloatRepr, straight_line
-from ..scheme.inverse import POLISH_STEPS
+from ..scheme import tolerances as tol
 from ..scheme.lifted import DiscreteModel, _linear_text
+from .c_printer import Body, array_syms, comment, matrix_literal, template
 
 C_FILES = ("flatdisc_model.h", "flatdisc_model.c")
 
-ERROR_CODES = {
-    "FLATDISC_OK": (0, "ok"),
-    "FLATDISC_ERR_DISCRIMINANT": (1, "negative discriminant of the closed-form inverse (left the chart)"),
-    "FLATDISC_ERR_SINGULAR_INVERSE": (2, "vanishing denominator of the closed-form inverse (on the chart boundary)"),
-    "FLATDISC_ERR_NOT_FINITE": (3, "the inverse is not finite here"),
-    "FLATDISC_ERR_BRANCH": (4, "the inverse does not satisfy phi(xi) = z (another branch of the inverse)"),
-    "FLATDISC_ERR_NEWTON": (5, "Newton's method for the inverse did not converge"),
-    "FLATDISC_ERR_NEWTON_SINGULAR": (6, "singular Jacobian of phi during Newton's method (on the chart boundary)"),
-    "FLATDISC_ERR_FEEDBACK_SINGULAR": (7, "vanishing denominator of the feedback psi (on the chart boundary)"),
-    "FLATDISC_ERR_FEEDBACK_NOT_FINITE": (8, "the feedback psi is not finite"),
-    "FLATDISC_ERR_NO_GUESS": (9, "Newton's method for the inverse needs a guess (the current state)"),
+#: macro name → (value, ``flatdisc_strerror`` text), generated from :class:`ChartExit`
+ERROR_CODES = {kind.c_name: (int(kind), kind.message) for kind in ChartExit}
+
+_XI_FUNCTIONS = {  # the functions of ξ alone: name → (output array, header comment)
+    "phi": ("z", "z = phi(xi)"),
+    "phi_jacobian": ("J", "J = D phi(xi), row-major: J[i*FLATDISC_NXI + j] = d z_i / d xi_j"),
+    "flat_outputs": ("y", "the continuous flat outputs at xi"),
 }
 
 
-class _Printer(FloatRepr, C99CodePrinter):
-    """SymPy's C99 printer with exact float literals, and three departures from it, each
-    so that the C evaluates what SymPy evaluates and compiles with ``-std=c99 -pedantic``:
-
-    - constants (π, e, √2, …) as double literals, not ``M_PI`` … (not in C99's <math.h>);
-    - x**(1/3) as ``pow(x, 1.0/3.0)``, not ``cbrt(x)``: SymPy's x^(1/3) is the principal
-      (complex) root for x < 0, where ``pow`` gives NaN (an error code) and ``cbrt`` a
-      real number;
-    - integers beyond the range of ``int`` as double literals (``2147483648.0``), never as
-      integer constants that overflow.
-    """
-
-    def __init__(self) -> None:
-        super().__init__({"math_macros": {}, "inline": True})
-
-    def _print_Integer(self, expr: sp.Integer) -> str:
-        n = int(expr)
-        return f"{n}.0" if abs(n) > 2**31 - 1 else str(n)
-
-    def _print_Pow(self, expr: sp.Pow) -> str:
-        if expr.exp == sp.Rational(1, 3):
-            return f"pow({self._print(expr.base)}, 1.0/3.0)"
-        return super()._print_Pow(expr)
+def _lit(x: float) -> str:
+    """An exact C double literal."""
+    return repr(float(x))
 
 
-def _comment(text: str) -> str:
-    return text.replace("*/", "* /")
+def error_macros() -> list[str]:
+    """``#define FLATDISC_OK 0`` … one macro per :class:`ChartExit`, with its text."""
+    return [f"#define {name} {code}   /* {comment(text)} */" for name, (code, text) in ERROR_CODES.items()]
 
 
-class _Body:
-    """C statements for a block of expressions (CSE'd) over array-element symbols."""
-
-    def __init__(self, printer: _Printer) -> None:
-        self.p = printer
-        self.count = 0
-
-    def block(self, targets: Sequence[str], exprs: Sequence[sp.Expr], *, indent: str = "    ") -> list[str]:
-        self.count += 1
-        repl, reduced = straight_line(exprs, sp.numbered_symbols(f"t{self.count}_"))
-        try:
-            lines = [f"{indent}const double {s} = {self.p.doprint(e)};" for s, e in repl]
-            lines += [f"{indent}{t} = {self.p.doprint(e)};" for t, e in zip(targets, reduced, strict=True)]
-        except PrintMethodNotImplementedError as exc:
-            bad = next((sp.sstr(e) for e in exprs if not self._printable(e)), "")
-            where = f" (in {bad if len(bad) <= 200 else bad[:200] + ' …'})" if bad else ""
-            raise ConfigError(f"the model cannot be written in C99: {str(exc).splitlines()[0]}{where}") from None
-        return lines
-
-    def _printable(self, e: sp.Expr) -> bool:
-        try:
-            self.p.doprint(e)
-        except PrintMethodNotImplementedError:
-            return False
-        return True
-
-
-def _array_syms(syms: Sequence[sp.Symbol], name: str) -> dict[sp.Symbol, sp.Symbol]:
-    return {s: sp.Symbol(f"{name}[{i}]") for i, s in enumerate(syms)}
-
-
-def _matrix_literal(M: np.ndarray) -> str:
-    rows = ["{" + ", ".join(repr(float(c)) for c in row) + "}" for row in np.atleast_2d(M)]
-    return "{" + ", ".join(rows) + "}"
-
-
-def c_sources(model: DiscreteModel, *, K: np.ndarray | None = None, title: str = "") -> dict[str, str]:
-    """The header and source text, keyed by file name (see the module docstring)."""
+def _header(model: DiscreteModel, has_control: bool, title: str) -> str:
     vc = model.certificate
-    n, m, nu = model.n_xi, model.n_v, model.n_u
-    nx = vc.system.n
-    xi_syms, v_syms = list(vc.xi), list(vc.v)
-    to_xi = _array_syms(xi_syms, "xi")
-    to_v = _array_syms(v_syms, "v")
-    to_z = _array_syms(model.z_syms, "z")
-    printer = _Printer()
-    body = _Body(printer)
-    A_h, B_h = model.linear.A_h, model.linear.B_h
-    closed = model.inverse.closed_form
-    method = "closed-form" if closed is not None else "newton"
-    has_control = K is not None
-
-    # ---- header -----------------------------------------------------------------------
+    n, closed = model.n_xi, model.inverse.closed_form
     info = [
         f"system: {title or vc.system.name}",
         f"states x = ({', '.join(map(str, vc.system.states))}), compensator y = "
         f"({', '.join(map(str, vc.certificate.compensator_states))}), xi = (x, y)",
-        f"new inputs v = ({', '.join(map(str, v_syms))}), inputs u = ({', '.join(map(str, vc.system.inputs))})",
-        f"map: {model.map!r}, h = {model.h!r} s, inverse of phi: {method}",
+        f"new inputs v = ({', '.join(map(str, vc.v))}), inputs u = ({', '.join(map(str, vc.system.inputs))})",
+        f"map: {model.map!r}, h = {model.h!r} s, inverse of phi: {model.inverse.method}",
         "z = phi(xi) = (" + ", ".join(sp.sstr(e) for e in model.phi_fn.exprs) + ")",
         "flat outputs: " + ", ".join(sp.sstr(e) for e in vc.flat_outputs),
         "chart boundary: " + (", ".join(f"{sp.sstr(e)} = 0" for e in vc.chart_boundary) or "none"),
     ]
+    control = [
+        "/* tracking gain: v = v_ref + K (z - z_ref) */",
+        "extern const double flatdisc_K[FLATDISC_NV][FLATDISC_NXI];",
+    ]
+    control_fn = [
+        "/* v = v_ref + K (z - z_ref) */",
+        "void flatdisc_control(const double z[], const double z_ref[], const double v_ref[], double v[]);",
+    ]
+    xi_fns = [
+        line
+        for name, (out, what) in _XI_FUNCTIONS.items()
+        for line in (f"/* {what} */", f"void flatdisc_{name}(const double xi[], double {out}[]);")
+    ]
     h = [
         "/* flatdisc_model.h: generated by flatdisc; C99, depends only on <math.h> (link with -lm).",
-        *(f" * {_comment(line)}" for line in info),
+        *(f" * {comment(line)}" for line in info),
         " *",
         " * Functions returning int return FLATDISC_OK (0) on success or a FLATDISC_ERR_* code,",
         " * and then leave their output untouched (no NaN is ever written).",
@@ -171,49 +116,30 @@ def c_sources(model: DiscreteModel, *, K: np.ndarray | None = None, title: str =
         'extern "C" {',
         "#endif",
         "",
-        f"#define FLATDISC_NX {nx}    /* plant states x */",
-        f"#define FLATDISC_NY {n - nx}    /* compensator states y */",
+        f"#define FLATDISC_NX {vc.system.n}    /* plant states x */",
+        f"#define FLATDISC_NY {n - vc.system.n}    /* compensator states y */",
         f"#define FLATDISC_NXI {n}   /* extended state xi = (x, y) */",
-        f"#define FLATDISC_NV {m}    /* new inputs v */",
-        f"#define FLATDISC_NU {nu}    /* plant inputs u */",
+        f"#define FLATDISC_NV {model.n_v}    /* new inputs v */",
+        f"#define FLATDISC_NU {model.n_u}    /* plant inputs u */",
         f"#define FLATDISC_H {model.h!r}   /* step h in seconds */",
         f"#define FLATDISC_CLOSED_FORM_INVERSE {int(closed is not None)}",
         f"#define FLATDISC_HAS_CONTROL {int(has_control)}",
         "",
-        *(f"#define {name} {code}   /* {_comment(text)} */" for name, (code, text) in ERROR_CODES.items()),
+        *error_macros(),
         "",
         "/* z+ = A_h z + B_h v, the discrete linear system */",
         "extern const double flatdisc_A_h[FLATDISC_NXI][FLATDISC_NXI];",
         "extern const double flatdisc_B_h[FLATDISC_NXI][FLATDISC_NV];",
-        *(
-            [
-                "/* tracking gain: v = v_ref + K (z - z_ref) */",
-                "extern const double flatdisc_K[FLATDISC_NV][FLATDISC_NXI];",
-            ]
-            if has_control
-            else []
-        ),
+        *(control if has_control else []),
         "",
-        "/* z = phi(xi) */",
-        "void flatdisc_phi(const double xi[], double z[]);",
-        "/* J = D phi(xi), row-major: J[i*FLATDISC_NXI + j] = d z_i / d xi_j */",
-        "void flatdisc_phi_jacobian(const double xi[], double J[]);",
-        "/* the continuous flat outputs at xi */",
-        "void flatdisc_flat_outputs(const double xi[], double y[]);",
+        *xi_fns,
         "/* xi = phi^-1(z); guess: the current state (needed by Newton; may be NULL for the closed form) */",
         "int flatdisc_phi_inverse(const double z[], const double guess[], double xi[]);",
         "/* xi_next = F_h(xi, v) = phi^-1(A_h phi(xi) + B_h v) */",
         "int flatdisc_step(const double xi[], const double v[], double xi_next[]);",
         "/* u = psi(x, y, v) */",
         "int flatdisc_feedback(const double xi[], const double v[], double u[]);",
-        *(
-            [
-                "/* v = v_ref + K (z - z_ref) */",
-                "void flatdisc_control(const double z[], const double z_ref[], const double v_ref[], double v[]);",
-            ]
-            if has_control
-            else []
-        ),
+        *(control_fn if has_control else []),
         "/* a message for a return code */",
         "const char *flatdisc_strerror(int code);",
         "",
@@ -224,268 +150,154 @@ def c_sources(model: DiscreteModel, *, K: np.ndarray | None = None, title: str =
         "#endif /* FLATDISC_MODEL_H */",
         "",
     ]
+    return "\n".join(h)
 
-    # ---- source -----------------------------------------------------------------------
-    phi = [e.xreplace(to_xi) for e in model.phi_fn.exprs]
-    jac = model.jac_fn.exprs  # DΦ row-major, as the Python model's Newton uses it
-    c = [
-        "/* flatdisc_model.c: generated by flatdisc; see flatdisc_model.h. */",
-        '#include "flatdisc_model.h"',
-        "",
-        "#include <math.h>",
-        "#include <stddef.h>",
-        "",
-        f"const double flatdisc_A_h[FLATDISC_NXI][FLATDISC_NXI] = {_matrix_literal(A_h)};",
-        f"const double flatdisc_B_h[FLATDISC_NXI][FLATDISC_NV] = {_matrix_literal(B_h)};",
+
+def emit_tables(A_h: np.ndarray, B_h: np.ndarray, K: np.ndarray | None) -> list[str]:
+    """The constant matrices A_h, B_h (and the gain K)."""
+    out = [
+        f"const double flatdisc_A_h[FLATDISC_NXI][FLATDISC_NXI] = {matrix_literal(A_h)};",
+        f"const double flatdisc_B_h[FLATDISC_NXI][FLATDISC_NV] = {matrix_literal(B_h)};",
     ]
-    if has_control:
-        c.append(f"const double flatdisc_K[FLATDISC_NV][FLATDISC_NXI] = {_matrix_literal(np.asarray(K, dtype=float))};")
-    c += [
-        "",
-        "static double max_abs(const double a[], int k)",
-        "{",
-        "    double out = 0.0;",
-        "    for (int i = 0; i < k; ++i) {",
-        "        const double x = fabs(a[i]);",
-        "        if (!(x <= out)) out = x; /* propagates NaN */",
-        "    }",
-        "    return out;",
-        "}",
-        "",
-        "static int all_finite(const double a[], int k)",
-        "{",
-        "    for (int i = 0; i < k; ++i)",
-        "        if (!isfinite(a[i])) return 0;",
-        "    return 1;",
-        "}",
-        "",
-        "void flatdisc_phi(const double xi[], double z[])",
-        "{",
-        "    (void)xi;  /* unused where the result is constant */",
-        *body.block([f"z[{i}]" for i in range(n)], phi),
-        "}",
-        "",
-        "void flatdisc_phi_jacobian(const double xi[], double J[])",
-        "{",
-        "    (void)xi;  /* unused where the result is constant */",
-        *body.block([f"J[{k}]" for k in range(n * n)], [e.xreplace(to_xi) for e in jac]),
-        "}",
-        "",
-        "void flatdisc_flat_outputs(const double xi[], double y[])",
-        "{",
-        "    (void)xi;  /* unused where the result is constant */",
-        *body.block(
-            [f"y[{i}]" for i in range(len(model.flat_fn.exprs))], [e.xreplace(to_xi) for e in model.flat_fn.exprs]
-        ),
-        "}",
-        "",
-    ]
-    if closed is not None:
-        guards = [g for g in closed.guards]
-        gnames = [f"g[{j}]" for j in range(len(guards))]
-        c += [
-            "int flatdisc_phi_inverse(const double z[], const double guess[], double xi[])",
-            "{",
-            "    (void)guess;",
-            *([f"    double g[{len(guards)}];"] if guards else []),
-            f"    double s[{n}], r[{n}];",
-        ]
-        to_s = _array_syms(xi_syms, "s")
-        c += body.block(
-            [*gnames, *(f"s[{i}]" for i in range(n))],
-            [*(g.expr.xreplace(to_z) for g in guards), *(e.xreplace(to_z) for e in closed.numeric)],
+    if K is not None:
+        out.append(
+            f"const double flatdisc_K[FLATDISC_NV][FLATDISC_NXI] = {matrix_literal(np.asarray(K, dtype=float))};"
         )
-        for j, g in enumerate(guards):
-            if g.kind == "nonnegative":
-                c.append(
-                    f"    if (!(g[{j}] >= 0.0)) return FLATDISC_ERR_DISCRIMINANT;  /* {_comment(sp.sstr(g.expr))} >= 0 */"
-                )
-            else:
-                c.append(
-                    f"    if (!(fabs(g[{j}]) > 1e-12)) return FLATDISC_ERR_SINGULAR_INVERSE;  /* {_comment(sp.sstr(g.expr))} != 0 */"
-                )
-        c += [
-            f"    if (!all_finite(s, {n})) return FLATDISC_ERR_NOT_FINITE;",
-            *body.block([f"r[{i}]" for i in range(n)], [e.xreplace(to_s) for e in model.phi_fn.exprs]),
-            f"    for (int i = 0; i < {n}; ++i) r[i] -= z[i];",
-            f"    if (!(max_abs(r, {n}) <= 1e-8 * (1.0 + max_abs(z, {n})))) return FLATDISC_ERR_BRANCH;",
-            f"    for (int i = 0; i < {n}; ++i) xi[i] = s[i];",
-            "    return FLATDISC_OK;",
-            "}",
-            "",
-        ]
-    else:
-        tol, maxiter = model.inverse.tol, model.inverse.maxiter
-        c += [
-            "/* LU with partial pivoting in place (row-major n x n); returns 0 if singular or",
-            " * if the 1-norm condition number exceeds 1e12 (computed from the inverse). */",
-            "static int lu_solve(double J[], double b[])",
-            "{",
-            f"    enum {{ N = {n} }};",
-            "    int piv[N];",
-            "    double norm1 = 0.0;",
-            "    for (int j = 0; j < N; ++j) {",
-            "        double col = 0.0;",
-            "        for (int i = 0; i < N; ++i) col += fabs(J[i * N + j]);",
-            "        if (col > norm1) norm1 = col;",
-            "    }",
-            "    for (int k = 0; k < N; ++k) {",
-            "        int p = k;",
-            "        for (int i = k + 1; i < N; ++i)",
-            "            if (fabs(J[i * N + k]) > fabs(J[p * N + k])) p = i;",
-            "        piv[k] = p;",
-            "        if (!(J[p * N + k] != 0.0)) return 0;",
-            "        if (p != k)",
-            "            for (int j = 0; j < N; ++j) {",
-            "                const double t = J[k * N + j]; J[k * N + j] = J[p * N + j]; J[p * N + j] = t;",
-            "            }",
-            "        for (int i = k + 1; i < N; ++i) {",
-            "            const double f = J[i * N + k] / J[k * N + k];",
-            "            J[i * N + k] = f;",
-            "            for (int j = k + 1; j < N; ++j) J[i * N + j] -= f * J[k * N + j];",
-            "        }",
-            "    }",
-            "    /* 1-norm of the inverse, column by column */",
-            "    double inv1 = 0.0;",
-            "    for (int c = 0; c < N; ++c) {",
-            "        double e[N];",
-            "        for (int i = 0; i < N; ++i) e[i] = 0.0;",
-            "        e[c] = 1.0;",
-            "        for (int k = 0; k < N; ++k) { const double t = e[k]; e[k] = e[piv[k]]; e[piv[k]] = t; }",
-            "        for (int i = 0; i < N; ++i) for (int j = 0; j < i; ++j) e[i] -= J[i * N + j] * e[j];",
-            "        for (int i = N - 1; i >= 0; --i) {",
-            "            for (int j = i + 1; j < N; ++j) e[i] -= J[i * N + j] * e[j];",
-            "            e[i] /= J[i * N + i];",
-            "        }",
-            "        double col = 0.0;",
-            "        for (int i = 0; i < N; ++i) col += fabs(e[i]);",
-            "        if (col > inv1) inv1 = col;",
-            "    }",
-            "    if (!(norm1 * inv1 <= 1e12)) return 0;",
-            "    for (int k = 0; k < N; ++k) { const double t = b[k]; b[k] = b[piv[k]]; b[piv[k]] = t; }",
-            "    for (int i = 0; i < N; ++i) for (int j = 0; j < i; ++j) b[i] -= J[i * N + j] * b[j];",
-            "    for (int i = N - 1; i >= 0; --i) {",
-            "        for (int j = i + 1; j < N; ++j) b[i] -= J[i * N + j] * b[j];",
-            "        b[i] /= J[i * N + i];",
-            "    }",
-            "    return 1;",
-            "}",
-            "",
-            "/* Newton steps from a converged iterate, each kept only if it lowers the residual:",
-            " * the iterate polished to rounding, without drift (as the Python inverse). */",
-            "static void newton_polish(double x[], double r[], double *norm, const double z[])",
-            "{",
-            f"    enum {{ N = {n} }};",
-            "    double J[N * N], dx[N], trial[N], tr[N];",
-            f"    for (int k = 0; k < {POLISH_STEPS} && *norm > 0.0; ++k) {{",
-            "        flatdisc_phi_jacobian(x, J);",
-            "        if (!all_finite(J, N * N)) return;",
-            "        for (int i = 0; i < N; ++i) dx[i] = r[i];",
-            "        if (!lu_solve(J, dx)) return;",
-            "        for (int i = 0; i < N; ++i) trial[i] = x[i] - dx[i];",
-            "        flatdisc_phi(trial, tr);",
-            "        for (int i = 0; i < N; ++i) tr[i] -= z[i];",
-            "        const double tn = max_abs(tr, N);",
-            "        if (!(tn < *norm)) return;",
-            "        for (int i = 0; i < N; ++i) { x[i] = trial[i]; r[i] = tr[i]; }",
-            "        *norm = tn;",
-            "    }",
-            "}",
-            "",
-            "int flatdisc_phi_inverse(const double z[], const double guess[], double xi[])",
-            "{",
-            f"    enum {{ N = {n} }};",
-            "    double x[N], r[N], J[N * N], dx[N], trial[N], tr[N];",
-            "    if (guess == NULL) return FLATDISC_ERR_NO_GUESS;",
-            "    const double scale = 1.0 + max_abs(z, N);",
-            "    for (int i = 0; i < N; ++i) x[i] = guess[i];",
-            "    flatdisc_phi(x, r);",
-            "    for (int i = 0; i < N; ++i) r[i] -= z[i];",
-            "    double norm = max_abs(r, N);",
-            f"    for (int it = 0; it < {maxiter}; ++it) {{",
-            f"        if (norm <= {tol!r} * scale) {{",
-            "            newton_polish(x, r, &norm, z);",
-            "            for (int i = 0; i < N; ++i) xi[i] = x[i];",
-            "            return FLATDISC_OK;",
-            "        }",
-            "        flatdisc_phi_jacobian(x, J);",
-            "        if (!all_finite(J, N * N) || !all_finite(r, N)) return FLATDISC_ERR_NEWTON_SINGULAR;",
-            "        for (int i = 0; i < N; ++i) dx[i] = r[i];",
-            "        if (!lu_solve(J, dx)) return FLATDISC_ERR_NEWTON_SINGULAR;",
-            "        double t = 1.0;",
-            "        int accepted = 0;",
-            "        for (int ls = 0; ls < 30; ++ls) {",
-            "            for (int i = 0; i < N; ++i) trial[i] = x[i] - t * dx[i];",
-            "            flatdisc_phi(trial, tr);",
-            "            for (int i = 0; i < N; ++i) tr[i] -= z[i];",
-            "            const double tn = max_abs(tr, N);",
-            "            if (isfinite(tn) && tn < (1.0 - 1e-4 * t) * norm) {",
-            "                for (int i = 0; i < N; ++i) { x[i] = trial[i]; r[i] = tr[i]; }",
-            "                norm = tn;",
-            "                accepted = 1;",
-            "                break;",
-            "            }",
-            "            t /= 2.0;",
-            "        }",
-            "        if (!accepted) {",
-            f"            if (!(norm <= {tol!r} * scale * 10.0)) return FLATDISC_ERR_NEWTON;",
-            "            /* no descent, but within 10 tol: converged */",
-            "            newton_polish(x, r, &norm, z);",
-            "            for (int i = 0; i < N; ++i) xi[i] = x[i];",
-            "            return FLATDISC_OK;",
-            "        }",
-            "    }",
-            "    return FLATDISC_ERR_NEWTON;",
-            "}",
-            "",
-        ]
-    zn = [f"z[{i}]" for i in range(n)]
-    vn = [f"v[{k}]" for k in range(m)]
-    c += [
+    return out
+
+
+def emit_xi_function(body: Body, name: str, exprs: Sequence[sp.Expr], xi_syms: Sequence[sp.Symbol]) -> list[str]:
+    """``void flatdisc_<name>(const double xi[], double out[])``: out = exprs(ξ)."""
+    out = _XI_FUNCTIONS[name][0]
+    to_xi = array_syms(xi_syms, "xi")
+    return [
+        f"void flatdisc_{name}(const double xi[], double {out}[])",
+        "{",
+        "    (void)xi;  /* unused where the result is constant */",
+        *body.block([f"{out}[{i}]" for i in range(len(exprs))], [e.xreplace(to_xi) for e in exprs]),
+        "}",
+        "",
+    ]
+
+
+def emit_closed_inverse(body: Body, model: DiscreteModel) -> list[str]:
+    """``flatdisc_phi_inverse`` in closed form: the guards, ξ, the round trip."""
+    closed, n = model.inverse.closed_form, model.n_xi
+    assert closed is not None
+    guards = list(closed.guards)
+    to_z = array_syms(model.z_syms, "z")
+    c = [
+        "int flatdisc_phi_inverse(const double z[], const double guess[], double xi[])",
+        "{",
+        "    (void)guess;",
+        *([f"    double g[{len(guards)}];"] if guards else []),
+        f"    double s[{n}], r[{n}];",
+        *body.block(
+            [*(f"g[{j}]" for j in range(len(guards))), *(f"s[{i}]" for i in range(n))],
+            [*(g.expr.xreplace(to_z) for g in guards), *(e.xreplace(to_z) for e in closed.numeric)],
+        ),
+    ]
+    for j, g in enumerate(guards):
+        text = comment(sp.sstr(g.expr))
+        if g.kind == "nonnegative":
+            c.append(f"    if (!(g[{j}] >= 0.0)) return {ChartExit.DISCRIMINANT.c_name};  /* {text} >= 0 */")
+        else:
+            test = f"fabs(g[{j}]) > {_lit(tol.DENOMINATOR_MIN)}"
+            c.append(f"    if (!({test})) return {ChartExit.SINGULAR_INVERSE.c_name};  /* {text} != 0 */")
+    to_s = array_syms(list(model.certificate.xi), "s")
+    return c + [
+        f"    if (!all_finite(s, {n})) return {ChartExit.NOT_FINITE.c_name};",
+        *body.block([f"r[{i}]" for i in range(n)], [e.xreplace(to_s) for e in model.phi_fn.exprs]),
+        f"    for (int i = 0; i < {n}; ++i) r[i] -= z[i];",
+        f"    if (!(max_abs(r, {n}) <= {_lit(tol.ROUND_TRIP_TOL)} * (1.0 + max_abs(z, {n})))) "
+        f"return {ChartExit.BRANCH.c_name};",
+        f"    for (int i = 0; i < {n}; ++i) xi[i] = s[i];",
+        "    return FLATDISC_OK;",
+        "}",
+        "",
+    ]
+
+
+def emit_newton_inverse(n: int, *, newton_tol: float = tol.NEWTON_TOL, maxiter: int = tol.NEWTON_MAXITER) -> list[str]:
+    """``flatdisc_phi_inverse`` by Newton's method: the template ``templates/newton.c``
+    with the constants of :mod:`flatdisc.scheme.tolerances` (LU, polishing, the iteration)."""
+    values = {
+        "N": n,
+        "TOL": _lit(newton_tol),
+        "MAXITER": int(maxiter),
+        "COND_MAX": _lit(tol.COND_MAX),
+        "HALVINGS": int(tol.LINE_SEARCH_HALVINGS),
+        "ARMIJO": _lit(tol.ARMIJO),
+        "STALL": _lit(tol.STALL_FACTOR),
+        "POLISH": int(tol.POLISH_STEPS),
+    }
+    return [*template("newton.c", values), ""]
+
+
+def emit_step(model: DiscreteModel) -> list[str]:
+    """``flatdisc_step``: ξ⁺ = Φ⁻¹(A_h Φ(ξ) + B_h v) with ξ as Newton's guess."""
+    n, m = model.n_xi, model.n_v
+    rows = _linear_text(
+        model.linear.A_h, model.linear.B_h, [f"z[{i}]" for i in range(n)], [f"v[{k}]" for k in range(m)]
+    )
+    return [
         "int flatdisc_step(const double xi[], const double v[], double xi_next[])",
         "{",
         f"    double z[{n}], w[{n}];",
         "    flatdisc_phi(xi, z);",
-        *(f"    w[{i}] = {row};" for i, row in enumerate(_linear_text(A_h, B_h, zn, vn))),
+        *(f"    w[{i}] = {row};" for i, row in enumerate(rows)),
         "    return flatdisc_phi_inverse(w, xi, xi_next);",
         "}",
         "",
     ]
-    psi = [e.xreplace({**to_xi, **to_v}) for e in model.psi_fn.exprs]
+
+
+def emit_feedback(body: Body, model: DiscreteModel) -> list[str]:
+    """``flatdisc_feedback``: u = ψ(ξ, v), refusing a vanishing denominator of ψ."""
+    nu = model.n_u
+    to_args = {**array_syms(list(model.certificate.xi), "xi"), **array_syms(list(model.certificate.v), "v")}
     dens = [sp.denom(sp.together(e)) for e in model.psi_fn.exprs]
     dens = sorted({d for d in dens if not d.is_number}, key=sp.default_sort_key)
-    c += [
+    test = f"> {_lit(tol.DENOMINATOR_MIN)}"
+    return [
         "int flatdisc_feedback(const double xi[], const double v[], double u[])",
         "{",
         "    (void)xi;",
         "    (void)v;",
         *([f"    double d[{len(dens)}];"] if dens else []),
         f"    double out[{nu}];",
-        *body.block([f"d[{j}]" for j in range(len(dens))], [d.xreplace({**to_xi, **to_v}) for d in dens]),
+        *body.block([f"d[{j}]" for j in range(len(dens))], [d.xreplace(to_args) for d in dens]),
         *(
-            f"    if (!(fabs(d[{j}]) > 1e-12)) return FLATDISC_ERR_FEEDBACK_SINGULAR;  /* {_comment(sp.sstr(dd))} != 0 */"
+            f"    if (!(fabs(d[{j}]) {test})) return {ChartExit.FEEDBACK_SINGULAR.c_name};  /* {comment(sp.sstr(dd))} != 0 */"
             for j, dd in enumerate(dens)
         ),
-        *body.block([f"out[{i}]" for i in range(nu)], psi),
-        f"    if (!all_finite(out, {nu})) return FLATDISC_ERR_FEEDBACK_NOT_FINITE;",
+        *body.block([f"out[{i}]" for i in range(nu)], [e.xreplace(to_args) for e in model.psi_fn.exprs]),
+        f"    if (!all_finite(out, {nu})) return {ChartExit.FEEDBACK_NOT_FINITE.c_name};",
         f"    for (int i = 0; i < {nu}; ++i) u[i] = out[i];",
         "    return FLATDISC_OK;",
         "}",
         "",
     ]
-    if has_control:
-        c += [
-            "void flatdisc_control(const double z[], const double z_ref[], const double v_ref[], double v[])",
-            "{",
-            f"    for (int k = 0; k < {m}; ++k) {{",
-            "        double s = v_ref[k];",
-            f"        for (int i = 0; i < {n}; ++i) s += flatdisc_K[k][i] * (z[i] - z_ref[i]);",
-            "        v[k] = s;",
-            "    }",
-            "}",
-            "",
-        ]
-    c += [
+
+
+def emit_control(n: int, m: int) -> list[str]:
+    """``flatdisc_control``: v = v_ref + K (z − z_ref)."""
+    return [
+        "void flatdisc_control(const double z[], const double z_ref[], const double v_ref[], double v[])",
+        "{",
+        f"    for (int k = 0; k < {m}; ++k) {{",
+        "        double s = v_ref[k];",
+        f"        for (int i = 0; i < {n}; ++i) s += flatdisc_K[k][i] * (z[i] - z_ref[i]);",
+        "        v[k] = s;",
+        "    }",
+        "}",
+        "",
+    ]
+
+
+def emit_strerror() -> list[str]:
+    """``flatdisc_strerror``: the :class:`ChartExit` text of a code."""
+    return [
         "const char *flatdisc_strerror(int code)",
         "{",
         "    switch (code) {",
@@ -495,7 +307,56 @@ def c_sources(model: DiscreteModel, *, K: np.ndarray | None = None, title: str =
         "}",
         "",
     ]
-    return {"flatdisc_model.h": "\n".join(h), "flatdisc_model.c": "\n".join(c)}
+
+
+_PRELUDE = ["#include <math.h>", "#include <stddef.h>", ""]
+
+
+def c_sources(model: DiscreteModel, *, K: np.ndarray | None = None, title: str = "") -> dict[str, str]:
+    """The header and source text, keyed by file name (see the module docstring)."""
+    body = Body()
+    xi_syms = list(model.certificate.xi)
+    exprs = {"phi": model.phi_fn.exprs, "phi_jacobian": model.jac_fn.exprs, "flat_outputs": model.flat_fn.exprs}
+    inverse = model.inverse
+    c = [
+        "/* flatdisc_model.c: generated by flatdisc; see flatdisc_model.h. */",
+        '#include "flatdisc_model.h"',
+        "",
+        *_PRELUDE,
+        *emit_tables(model.linear.A_h, model.linear.B_h, K),
+        "",
+        *template("helpers.c"),
+        "",
+        *(line for name in _XI_FUNCTIONS for line in emit_xi_function(body, name, exprs[name], xi_syms)),
+        *(
+            emit_closed_inverse(body, model)
+            if inverse.closed_form is not None
+            else emit_newton_inverse(model.n_xi, newton_tol=inverse.tol, maxiter=inverse.maxiter)
+        ),
+        *emit_step(model),
+        *emit_feedback(body, model),
+        *(emit_control(model.n_xi, model.n_v) if K is not None else []),
+        *emit_strerror(),
+    ]
+    return {"flatdisc_model.h": _header(model, K is not None, title), "flatdisc_model.c": "\n".join(c)}
+
+
+def newton_source(phi: Sequence[sp.Expr], jacobian: Sequence[sp.Expr], xi_syms: Sequence[sp.Symbol]) -> str:
+    """One C translation unit with ``flatdisc_phi``, ``flatdisc_phi_jacobian`` (row-major
+    ``jacobian``, which need not be DΦ) and the Newton ``flatdisc_phi_inverse`` of the
+    export: the exported iteration for any Φ, to test it against the Python one."""
+    body = Body()
+    lines = [
+        *_PRELUDE,
+        *error_macros(),
+        "",
+        *template("helpers.c"),
+        "",
+        *emit_xi_function(body, "phi", phi, xi_syms),
+        *emit_xi_function(body, "phi_jacobian", jacobian, xi_syms),
+        *emit_newton_inverse(len(xi_syms)),
+    ]
+    return "\n".join(lines)
 
 
 def write_c(model: DiscreteModel, out_dir: Path, *, K: np.ndarray | None = None, title: str = "") -> list[Path]:
