@@ -1,12 +1,42 @@
-"""Shared fixtures: the bundled examples and catalog systems, verified once per session."""
+"""Shared fixtures: the command line run in-process (``cli``), config files written to a
+temporary folder (``write``), and the bundled examples and catalog systems, verified
+once per session."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
 import flatdisc as fd
-from flatdisc.cli import bundled_example
+from flatdisc.cli import bundled_example, main
 from flatdisc.config import from_dict
+
+
+@pytest.fixture
+def cli(capsys) -> Callable[..., tuple[int, str, str]]:
+    """``cli("run", "--json", …)``: run ``flatdisc`` in-process; (exit code, stdout, stderr)."""
+
+    def run(*argv: str) -> tuple[int, str, str]:
+        code = main([str(a) for a in argv])
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    return run
+
+
+@pytest.fixture
+def write(tmp_path) -> Callable[..., Path]:
+    """``write(text, name="case.toml")``: the text as a file in the test's temporary folder."""
+
+    def put(text: str, name: str = "case.toml") -> Path:
+        path = tmp_path / name
+        path.write_text(text)
+        return path
+
+    return put
+
 
 UNICYCLE = {
     "name": "unicycle",

@@ -6,25 +6,13 @@ import json
 
 import pytest
 
-from flatdisc.cli import bundled_example, main
+from flatdisc.cli import bundled_example
 
 SEED = bundled_example("seed").read_text()
 
 
-def run(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def write(tmp_path, text, name="case.toml"):
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
-def test_check_seed_json(capsys):
-    code, out, err = run(capsys, "check", str(bundled_example("seed")), "--json")
+def test_check_seed_json(cli):
+    code, out, err = cli("check", str(bundled_example("seed")), "--json")
     assert code == 0, err
     rep = json.loads(out)
     assert rep["verified"] is True
@@ -36,20 +24,20 @@ def test_check_seed_json(capsys):
     assert rep["discrete_flat_outputs"] == ["z1", "z4"]
 
 
-def test_check_diwold_json(capsys):
-    code, out, _ = run(capsys, "check", str(bundled_example("diwold")), "--json")
+def test_check_diwold_json(cli):
+    code, out, _ = cli("check", str(bundled_example("diwold")), "--json")
     rep = json.loads(out)
     assert code == 0 and rep["controllability_indices"] == [2] and rep["chart_boundary"] == ["x2 + 1"]
 
 
-def test_check_reports_the_discrete_flat_output_of_implicit_euler(capsys, tmp_path):
+def test_check_reports_the_discrete_flat_output_of_implicit_euler(cli, write):
     text = bundled_example("diwold").read_text().replace("alpha = 0.0", "alpha = 1.0")
-    code, out, _ = run(capsys, "check", str(write(tmp_path, text)), "--json")
+    code, out, _ = cli("check", str(write(text)), "--json")
     assert code == 0 and json.loads(out)["discrete_flat_outputs"] == ["z1 - 0.05*z2"]
 
 
-def test_text_output(capsys):
-    code, out, _ = run(capsys, "check", str(bundled_example("seed")))
+def test_text_output(cli):
+    code, out, _ = cli("check", str(bundled_example("seed")))
     assert code == 0 and "chain lengths (controllability indices): [3, 2]" in out
 
 
@@ -64,9 +52,9 @@ def test_text_output(capsys):
         ),
     ],
 )
-def test_failing_certificates_exit_3(capsys, tmp_path, old, new, fragment):
+def test_failing_certificates_exit_3(old, new, fragment, cli, write):
     assert old in SEED
-    code, _, err = run(capsys, "check", str(write(tmp_path, SEED.replace(old, new))))
+    code, _, err = cli("check", str(write(SEED.replace(old, new))))
     assert code == 3
     assert "FlatnessError" in err and fragment in err
     assert "Traceback" not in err
@@ -86,32 +74,32 @@ def test_failing_certificates_exit_3(capsys, tmp_path, old, new, fragment):
         ("[linearization]", "[linearisation]", "linearisation: unknown section"),
     ],
 )
-def test_bad_files_exit_2_with_one_line(capsys, tmp_path, old, new, fragment):
+def test_bad_files_exit_2_with_one_line(old, new, fragment, cli, write):
     assert old in SEED
-    code, out, err = run(capsys, "check", str(write(tmp_path, SEED.replace(old, new, 1))))
+    code, out, err = cli("check", str(write(SEED.replace(old, new, 1))))
     assert code == 2, err
     assert "ConfigError" in err and fragment in err
     assert len(err.strip().splitlines()) == 1 and out == ""
 
 
-def test_custom_map_violating_axioms_exits_2(capsys, tmp_path):
+def test_custom_map_violating_axioms_exits_2(cli, write):
     text = SEED.replace('map = "alpha"', 'map = "custom"\nd1 = "q"\nd2 = "q + 2*w"')
-    code, _, err = run(capsys, "check", str(write(tmp_path, text)))
+    code, _, err = cli("check", str(write(text)))
     assert code == 2 and "axiom (ii)" in err
 
 
-def test_custom_map_accepted(capsys, tmp_path):
+def test_custom_map_accepted(cli, write):
     text = SEED.replace('map = "alpha"', 'map = "custom"\nd1 = "q - w/2"\nd2 = "q + w/2"')
-    code, out, err = run(capsys, "check", str(write(tmp_path, text)), "--json")
+    code, out, err = cli("check", str(write(text)), "--json")
     assert code == 0, err
     assert json.loads(out)["scheme"]["map"] == "custom"
 
 
-def test_missing_file_and_bad_toml_exit_2(capsys, tmp_path):
-    assert run(capsys, "check", str(tmp_path / "nope.toml"))[0] == 2
-    assert run(capsys, "check", str(write(tmp_path, "name = ")))[0] == 2
+def test_missing_file_and_bad_toml_exit_2(tmp_path, cli, write):
+    assert cli("check", str(tmp_path / "nope.toml"))[0] == 2
+    assert cli("check", str(write("name = ")))[0] == 2
 
 
-def test_bad_usage_exits_2(capsys):
-    assert run(capsys, "frobnicate")[0] == 2
-    assert run(capsys, "check")[0] == 2
+def test_bad_usage_exits_2(cli):
+    assert cli("frobnicate")[0] == 2
+    assert cli("check")[0] == 2

@@ -10,7 +10,7 @@ import sympy as sp
 
 import flatdisc as fd
 from flatdisc.certificate.derive import derive
-from flatdisc.cli import bundled_example, main
+from flatdisc.cli import bundled_example
 from flatdisc.config import from_dict
 from flatdisc.studies.experiment import run_experiment, summary
 
@@ -84,30 +84,24 @@ def test_input_dependent_outputs_are_an_input_error():
         derive(problem.system, [px + V, py])
 
 
-def cli(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def test_cli_derive_writes_a_config_check_and_run_accept(capsys, tmp_path):
+def test_cli_derive_writes_a_config_check_and_run_accept(tmp_path, cli):
     out = tmp_path / "derived.toml"
-    code, stdout, err = cli(capsys, "derive", str(bundled_example("seed_flat_outputs")), "--json", "--write", str(out))
+    code, stdout, err = cli("derive", str(bundled_example("seed_flat_outputs")), "--json", "--write", str(out))
     assert code == 0, err
     rep = json.loads(stdout)
     assert rep["chains"] == [3, 2] and rep["compensator_states"] == ["y"] and rep["verified"]
-    code, stdout, err = cli(capsys, "check", str(out), "--json")
+    code, stdout, err = cli("check", str(out), "--json")
     assert code == 0 and json.loads(stdout)["controllability_indices"] == [3, 2]
-    code, stdout, err = cli(capsys, "run", str(out), "--out", str(tmp_path / "run"), "--json")
+    code, stdout, err = cli("run", str(out), "--out", str(tmp_path / "run"), "--json")
     assert code == 0 and json.loads(stdout)["complete"]
 
 
-def test_cli_refusals(capsys, tmp_path):
+def test_cli_refusals(tmp_path, cli):
     text = bundled_example("seed_flat_outputs").read_text()
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace('flat_outputs = ["x1 - x2**2", "x4"]', 'flat_outputs = ["x1", "x4"]'))
-    code, _, err = cli(capsys, "derive", str(bad))
+    code, _, err = cli("derive", str(bad))
     assert code == 3 and "FlatnessError" in err and "decoupling matrix" in err
     bad.write_text(text.replace('flat_outputs = ["x1 - x2**2", "x4"]', 'flat_outputs = ["x1 + u1", "x4"]'))
-    code, _, err = cli(capsys, "derive", str(bad))
+    code, _, err = cli("derive", str(bad))
     assert code == 2 and "depends on the inputs" in err

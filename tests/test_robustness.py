@@ -5,21 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from flatdisc.cli import bundled_example, main
+from flatdisc.cli import bundled_example
 
 SEED = bundled_example("seed").read_text()
-
-
-def cli(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def write(tmp_path, text, name="case.toml"):
-    path = tmp_path / name
-    path.write_text(text)
-    return path
 
 
 def one_error_line(err: str, kind: str) -> None:
@@ -42,44 +30,44 @@ def one_error_line(err: str, kind: str) -> None:
         ("h = 0.05", "h = 1e308", "not a positive multiple"),
     ],
 )
-def test_run_rejects_bad_configs_in_one_line(capsys, tmp_path, old, new, fragment):
+def test_run_rejects_bad_configs_in_one_line(tmp_path, old, new, fragment, cli, write):
     assert old in SEED
     out = tmp_path / "out"
-    code, _, err = cli(capsys, "run", str(write(tmp_path, SEED.replace(old, new))), "--out", str(out))
+    code, _, err = cli("run", str(write(SEED.replace(old, new))), "--out", str(out))
     assert code in (2, 3), err
     one_error_line(err, fragment)
     assert not out.exists()
 
 
-def test_unreadable_inputs(capsys, tmp_path):
+def test_unreadable_inputs(tmp_path, cli):
     for path, fragment in (("/dev/zero", "not a regular file"), (str(tmp_path), "not a regular file")):
-        code, _, err = cli(capsys, "check", path)
+        code, _, err = cli("check", path)
         assert code == 2
         one_error_line(err, fragment)
     binary = tmp_path / "bin.toml"
     binary.write_bytes(bytes(range(256)) * 8)
-    code, _, err = cli(capsys, "check", str(binary))
+    code, _, err = cli("check", str(binary))
     assert code == 2
     one_error_line(err, "not a UTF-8 text file")
-    code, _, err = cli(capsys, "sweep", "--initial-states", str(binary), "--out", str(tmp_path / "o"))
+    code, _, err = cli("sweep", "--initial-states", str(binary), "--out", str(tmp_path / "o"))
     assert code == 2
     one_error_line(err, "not a UTF-8 text file")
 
 
 @pytest.mark.parametrize("where", ["afile", "afile/sub"])
-def test_unwritable_output_is_exit_2(capsys, tmp_path, where):
+def test_unwritable_output_is_exit_2(tmp_path, where, cli):
     (tmp_path / "afile").write_text("x")
-    code, _, err = cli(capsys, "run", "--out", str(tmp_path / where))
+    code, _, err = cli("run", "--out", str(tmp_path / where))
     assert code == 2
     one_error_line(err, "argument --out: cannot write")
 
 
 @pytest.mark.parametrize("command", ["run", "sweep", "compare", "export"])
-def test_output_folder_is_checked_before_the_config_is_read(capsys, tmp_path, command):
+def test_output_folder_is_checked_before_the_config_is_read(cli, tmp_path, command):
     # the config does not exist: the --out error proves the check ran before any loading
     (tmp_path / "afile").write_text("x")
     extra = {"sweep": ["--samples", "2"], "export": ["--lang", "c"]}.get(command, [])
-    code, _, err = cli(capsys, command, str(tmp_path / "missing.toml"), *extra, "--out", str(tmp_path / "afile"))
+    code, _, err = cli(command, str(tmp_path / "missing.toml"), *extra, "--out", str(tmp_path / "afile"))
     assert code == 2
     one_error_line(err, "argument --out")
     assert "missing.toml" not in err
@@ -94,11 +82,11 @@ def test_library_writes_to_a_file_path_are_an_output_error(tmp_path):
         atomic_write_text(tmp_path / "afile" / "sub.txt", "y")
 
 
-def test_failing_certificate_is_one_line(capsys, tmp_path):
+def test_failing_certificate_is_one_line(cli, write):
     text = SEED.replace(
         '"(v2 - y*v1 + (1 + x3)*y**3)/(1 + x3 - x4*y)"', '"(v2 + y*v1 - (1 + x3)*y**3)/(1 + x3 - x4*y)"'
     )
-    code, _, err = cli(capsys, "check", str(write(tmp_path, text)))
+    code, _, err = cli("check", str(write(text)))
     assert code == 3
     one_error_line(err, "FlatnessError")
     assert "z3 = " in err and "z5 = " in err
@@ -118,8 +106,8 @@ def test_failing_certificate_is_one_line(capsys, tmp_path):
         (["compare", "--levels", "three"], "--levels"),
     ],
 )
-def test_bad_options_exit_2(capsys, tmp_path, argv, fragment):
-    code, _, err = cli(capsys, *argv, *(["--out", str(tmp_path / "o")] if argv[0] != "analyze" else []))
+def test_bad_options_exit_2(tmp_path, argv, fragment, cli):
+    code, _, err = cli(*argv, *(["--out", str(tmp_path / "o")] if argv[0] != "analyze" else []))
     assert code == 2
     one_error_line(err, fragment)
 
