@@ -3,6 +3,8 @@ axioms, local error orders, the exact flow, closed forms, inverses and chart exi
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -12,6 +14,7 @@ from scipy.integrate import solve_ivp
 import flatdisc as fd
 from flatdisc.chart_exit import ChartExit
 from flatdisc.maps import Alpha, Exact
+from flatdisc.scheme.base import Scheme
 
 MAPS = [Alpha(0.0), Alpha(0.5), Alpha(1.0), Exact()]
 
@@ -79,13 +82,15 @@ def slope(hs, errs):
     return np.polyfit(np.log(hs), np.log(errs), 1)[0]
 
 
-@pytest.mark.parametrize("dmap, order", [(Alpha(0.0), 2), (Alpha(1.0), 2), (Alpha(0.5), 3)], ids=repr)
+@pytest.mark.parametrize("dmap, order", [(Alpha(0.0), 1), (Alpha(1.0), 1), (Alpha(0.5), 2)], ids=repr)
 def test_local_error_order(seed_model, dmap, order):
+    # a scheme of order p has local error O(h^{p+1}), and states p
     xi0 = np.array([0.5, 0.2, 0.1, 0.2, 0.1])
     v = np.array([0.3, -0.2])
     hs = 0.1 / 2.0 ** np.arange(5)
     errs = [np.abs(seed_model.with_scheme(dmap, h).step(xi0, v) - flow(seed_model, xi0, v, h)).max() for h in hs]
-    assert abs(slope(hs, errs) - order) < 0.2
+    assert abs(slope(hs, errs) - (order + 1)) < 0.2
+    assert seed_model.with_scheme(dmap).order == seed_model.with_scheme(dmap).scheme.order == order
 
 
 def test_exact_map_is_the_flow(seed_model):
@@ -100,9 +105,58 @@ def test_baseline_orders(seed_model):
     xi0 = np.array([0.5, 0.2, 0.1, 0.2, 0.1])
     v = np.array([0.3, -0.2])
     hs = 0.2 / 2.0 ** np.arange(4)
-    for make, order in ((lambda m: m.euler(), 2), (lambda m: m.rk4(), 5)):
+    for make, order in ((lambda m: m.euler(), 1), (lambda m: m.rk4(), 4)):
         errs = [np.abs(make(seed_model.with_scheme(h=h)).step(xi0, v) - flow(seed_model, xi0, v, h)).max() for h in hs]
-        assert abs(slope(hs, errs) - order) < 0.3
+        assert abs(slope(hs, errs) - (order + 1)) < 0.3
+        assert make(seed_model).order == order
+
+
+def test_exact_scheme_states_it(seed_model):
+    assert seed_model.with_scheme(Exact()).order == math.inf
+
+
+@pytest.mark.parametrize("name", ["euler", "rk4"])
+def test_a_baseline_model_steps_by_its_scheme_and_keeps_the_coordinates(seed_model, name):
+    # the model of `compare`: Φ, Φ⁻¹, ψ and (A_h, B_h) of the flat model, ξ⁺ by Euler/RK4 of ξ' = F(ξ, v)
+    base = seed_model.with_scheme(Exact())
+    model = base.with_baseline(name)
+    rng = np.random.default_rng(7)
+    xi, v = chart_points(rng, 20), rng.uniform(-1, 1, size=(20, 2))
+    h, F = model.h, model.F
+    if name == "euler":
+        want = xi + h * F(xi, v)
+    else:
+        k1 = F(xi, v)
+        k2 = F(xi + h / 2 * k1, v)
+        k3 = F(xi + h / 2 * k2, v)
+        want = xi + h / 6 * (k1 + 2 * k2 + 2 * k3 + F(xi + h * k3, v))
+    assert np.abs(model.step(xi, v) - want).max() <= 1e-15 * (1 + np.abs(want).max())
+    out, ok, _ = model.step_masked(xi, v)
+    assert ok.all() and np.array_equal(out, model.step(xi, v))
+    assert model.scheme.inverse is None and model.inverse is base.inverse and model.linear is base.linear
+    assert np.array_equal(model.feedback(xi, v), base.feedback(xi, v))
+    with pytest.raises(fd.ConfigError):
+        base.with_baseline("midpoint")
+
+
+def test_a_baseline_step_that_is_not_finite_is_a_chart_error(seed_model):
+    model = seed_model.with_baseline("euler")
+    xi = np.array([[0.1, 0.0, 0.0, 0.0, 0.0], [np.inf, 0.0, 0.0, 0.0, 0.0]])
+    out, ok, reason = model.step_masked(xi, np.zeros((2, 2)))
+    assert ok.tolist() == [True, False] and np.isnan(out[1]).all() and "not finite" in reason[1]
+    with pytest.raises(fd.ChartError, match="Euler step is not finite"):
+        model.step(xi[1], np.zeros(2))
+
+
+@pytest.mark.parametrize("dmap", MAPS, ids=repr)
+def test_every_scheme_has_the_scheme_interface(seed_model, dmap):
+    model = seed_model.with_scheme(dmap)
+    for scheme in (model.scheme, model.euler(), model.rk4()):
+        assert isinstance(scheme, Scheme) and scheme.h == model.h
+    assert model.scheme.inverse is model.inverse
+    # another map or step shares the compiled coordinates; equal pairs share one kernel
+    assert model.coords is seed_model.coords and model.psi is seed_model.psi
+    assert seed_model.with_scheme(dmap).step_kernel() is model.step_kernel()
 
 
 def test_diwold_scheme_equals_its_closed_form(diwold_vc, diwold_problem):

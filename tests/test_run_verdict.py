@@ -219,9 +219,9 @@ def test_inverse_failure_at_the_initial_state_is_an_inverse_error(unicycle_run):
     sim = problem.simulation
     xi0 = np.array([*sim.initial_state, *sim.initial_compensator])
     check_initial_state(model, xi0, np.zeros(2))  # the real numerics pass
-    broken = copy.copy(model)
-    broken.inverse = copy.copy(model.inverse)
-    broken.inverse.jac_fn = _NegatedJacobian(model.inverse.jac_fn)
+    broken_inverse = copy.copy(model.inverse)
+    broken_inverse.jac_fn = _NegatedJacobian(model.inverse.jac_fn)
+    broken = model.with_inverse(broken_inverse)
     with pytest.raises(InverseError) as info:
         check_initial_state(broken, xi0, np.zeros(2))
     assert isinstance(info.value, ChartError) and info.value.exit_code == 3
@@ -254,9 +254,9 @@ def test_chart_exit_reaches_the_boundary(seed_problem):
 
 def test_newton_failure_inside_the_chart_is_an_inverse_error(unicycle_run):
     p, vc, model, K = unicycle_run
-    weak = copy.copy(model)
-    weak.inverse = copy.copy(model.inverse)
-    weak.inverse.maxiter = 1  # Newton cannot reach 1e-13 in one iteration from ξ[k]
+    weak_inverse = copy.copy(model.inverse)
+    weak_inverse.maxiter = 1  # Newton cannot reach 1e-13 in one iteration from ξ[k]
+    weak = model.with_inverse(weak_inverse)
     from flatdisc.control.reference import discrete_reference
 
     ref = discrete_reference(model.linear, vc.structure, p.reference, p.time, 10)

@@ -22,7 +22,10 @@ from .errors import (
 )
 from .maps import Alpha, Custom, DiscretizationMap, Exact
 from .model.system import Certificate, ContinuousSystem, symbols
-from .scheme.lifted import DiscreteModel, discretize
+from .scheme.base import Scheme
+from .scheme.baselines import EulerScheme, RK4Scheme
+from .scheme.coordinates import Coordinates
+from .scheme.lifted import DiscreteModel, LiftedScheme, discretize
 from .scheme.linear_scheme import LinearScheme, discretize_linear
 
 __version__ = "0.1.0"
@@ -33,20 +36,25 @@ __all__ = [
     "ChartError",
     "ConfigError",
     "ContinuousSystem",
+    "Coordinates",
     "Custom",
     "DiscreteModel",
     "DiscretizationMap",
+    "EulerScheme",
     "Exact",
     "FlatdiscError",
     "FlatnessError",
     "InputError",
     "InverseError",
+    "LiftedScheme",
     "LinearScheme",
     "MapError",
     "OutputError",
     "PlantError",
     "Problem",
+    "RK4Scheme",
     "RefusalError",
+    "Scheme",
     "TrackingError",
     "UnstableGainError",
     "VerifiedCertificate",

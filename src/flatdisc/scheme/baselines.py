@@ -1,44 +1,85 @@
 """Baselines: explicit Euler and classical RK4 of the extended system ξ' = F(ξ, v),
-with v held constant over the step; same interface as the lifted scheme's ``step``.
+with v held constant over the step; the same :class:`~flatdisc.scheme.base.Scheme`
+interface as the lifted scheme.
 
     Euler:  ξ⁺ = ξ + h F(ξ, v)                                  (order 1)
     RK4:    ξ⁺ = ξ + h/6 (k₁ + 2k₂ + 2k₃ + k₄)                  (order 4)
 
-Neither is flatness preserving in general.
+Neither is flatness preserving in general. Neither solves for ξ⁺ through Φ⁻¹
+(``inverse`` is None); a step that is not finite is their only failure.
 """
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import numpy as np
 
+from ..errors import ChartError
 from .codegen import VectorFunction
 
 
-class Euler:
+class ExplicitScheme(ABC):
+    """An explicit one-step scheme ξ⁺ = Ψ_h(ξ, v) of ξ' = F(ξ, v); see the subclasses."""
+
+    name = "explicit"
+    label = "explicit"
+    order: float = 1
+    inverse = None
+
+    def __init__(self, F: VectorFunction, h: float) -> None:
+        self.F, self.h = F, float(h)
+
+    @abstractmethod
+    def advance(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Ψ_h(ξ, v) without checks."""
+
+    def step_masked(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ξ⁺, ok, reason) per sample; a sample whose ξ⁺ is not finite holds NaN."""
+        xi = np.asarray(xi, dtype=float)
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            out = self.advance(xi, v)
+        ok = np.isfinite(out).all(axis=-1)
+        reason = np.full(ok.shape, "", dtype=object)
+        reason[~ok] = f"the {self.label} step is not finite"
+        out[~ok] = np.nan
+        return out, ok, reason
+
+    def step(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """ξ⁺; :class:`ChartError` if it is not finite."""
+        xi = np.asarray(xi, dtype=float)
+        out = self.advance(xi, v)
+        if not np.isfinite(out).all():
+            raise ChartError(f"the {self.label} step is not finite", state=xi)
+        return out
+
+
+class EulerScheme(ExplicitScheme):
     """ξ⁺ = ξ + h F(ξ, v)."""
 
     name = "euler"
+    label = "Euler"
+    order = 1
 
-    def __init__(self, F: VectorFunction, h: float) -> None:
-        self.F, self.h = F, h
-
-    def step(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return np.asarray(xi, dtype=float) + self.h * self.F(xi, v)
+    def advance(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return xi + self.h * self.F(xi, v)
 
 
-class RK4:
+class RK4Scheme(ExplicitScheme):
     """Classical fourth-order Runge–Kutta with v held over the step."""
 
     name = "rk4"
+    label = "RK4"
+    order = 4
 
-    def __init__(self, F: VectorFunction, h: float) -> None:
-        self.F, self.h = F, h
-
-    def step(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
-        xi = np.asarray(xi, dtype=float)
+    def advance(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
         h, F = self.h, self.F
         k1 = F(xi, v)
         k2 = F(xi + 0.5 * h * k1, v)
         k3 = F(xi + 0.5 * h * k2, v)
         k4 = F(xi + h * k3, v)
         return xi + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+Euler = EulerScheme  # the names before the Scheme interface
+RK4 = RK4Scheme

@@ -232,10 +232,3 @@ class VectorFunction:
         for j, o in enumerate(out):
             result[..., j] = o
         return result
-
-
-def matrix_function(
-    args: Sequence[Sequence[sp.Symbol]], matrix: sp.Matrix, *, name: str = "J"
-) -> tuple[VectorFunction, tuple[int, int]]:
-    """A compiled matrix-valued function; reshape its (…, r·c) result to (…, r, c)."""
-    return VectorFunction(args, list(matrix), name=name), matrix.shape

@@ -24,7 +24,6 @@ explicit Euler and RK4 of the original extended system ξ' = F(ξ, v).
 
 from __future__ import annotations
 
-import copy
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -51,24 +50,6 @@ SCHEMES: tuple[tuple[str, DiscretizationMap | None, int], ...] = (
     ("euler", None, 1),
     ("rk4", None, 4),
 )
-
-
-class BaselineModel:
-    """A DiscreteModel whose step is explicit Euler or RK4 of ξ' = F(ξ, v); everything
-    else (Φ, ψ, flat outputs, the linear pair for references) is the wrapped model's."""
-
-    def __init__(self, model: DiscreteModel, name: str) -> None:
-        self._model = model
-        self._stepper = model.euler() if name == "euler" else model.rk4()
-
-    def __getattr__(self, attr: str) -> Any:
-        return getattr(self._model, attr)
-
-    def step(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
-        out = self._stepper.step(xi, v)
-        if not np.isfinite(out).all():
-            raise ChartError(f"the {type(self._stepper).__name__} step is not finite", state=xi)
-        return out
 
 
 @dataclass
@@ -138,7 +119,7 @@ def fit_order(hs: np.ndarray, errs: np.ndarray) -> float:
 def _scheme_model(base: DiscreteModel, name: str, dmap: DiscretizationMap | None, h: float):
     if dmap is not None:
         return base.with_scheme(dmap, h)
-    return BaselineModel(base.with_scheme(Exact(), h), name)
+    return base.with_scheme(Exact(), h).with_baseline(name)
 
 
 def extended_plant(vc: VerifiedCertificate, *, rtol: float = 1e-12, atol: float = 1e-13) -> Plant:
@@ -304,7 +285,7 @@ def compare(
             results[name].flat, results[name].flat_detail = verdicts(name)
             tick()
     convergence(problem, vc, base, hs, results, tick, say)
-    tracking(problem, vc, copy.copy(base), results, tick, say)
+    tracking(problem, vc, base, results, tick, say)
     if say is not None:
         say("cost per step")
     step_cost(base, problem.h, results)

@@ -1,0 +1,108 @@
+"""The linearizing coordinates of a verified certificate, compiled: z = Φ(ξ), DΦ(ξ),
+ξ = Φ⁻¹(z), and the continuous flat outputs L·Φ(ξ).
+
+Φ maps the extended state ξ = (x, y) to the Brunovsky coordinates z of z' = Az + Bv; its
+inverse is closed form on the branch through the operating point where one exists,
+else damped Newton from a guess (:mod:`flatdisc.scheme.inverse`). The fused step
+kernels Φ → A_hΦ + B_hv → Φ⁻¹ of every lifted scheme built on these coordinates are
+compiled once per (A_h, B_h) and kept here (:meth:`Coordinates.kernel`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import sympy as sp
+
+from ..certificate.verify import VerifiedCertificate
+from ..errors import ConfigError
+from .codegen import VectorFunction
+from .inverse import PhiInverse, solve_closed_form
+from .kernel import StepKernel
+
+INVERSE_METHODS = ("auto", "closed-form", "newton")
+
+
+def full_operating_point(vc: VerifiedCertificate, point: Sequence[float] | None) -> tuple[float, ...] | None:
+    """An operating point of ξ = (x, y); a point of x alone is completed with y = 0."""
+    if point is None:
+        point = vc.system.operating_point
+    if point is None:
+        return None
+    point = tuple(float(p) for p in point)
+    n, r = vc.system.n, len(vc.certificate.compensator_states)
+    if len(point) == n:
+        point = point + (0.0,) * r
+    if len(point) != n + r:
+        raise ConfigError(f"operating point has {len(point)} entries; expected {n} (x) or {n + r} (x, y)")
+    return point
+
+
+class Coordinates:
+    """Φ, DΦ, Φ⁻¹ and L·Φ of a verified certificate (parameters substituted), compiled;
+    build it with :meth:`compile`."""
+
+    def __init__(
+        self,
+        xi: Sequence[sp.Symbol],
+        z_syms: Sequence[sp.Symbol],
+        phi_fn: VectorFunction,
+        jac_fn: VectorFunction,
+        flat_fn: VectorFunction,
+        inverse: PhiInverse,
+        operating_point: tuple[float, ...] | None,
+    ) -> None:
+        self.xi, self.z_syms = tuple(xi), tuple(z_syms)
+        self.n = len(self.xi)
+        self.phi_fn, self.jac_fn, self.flat_fn = phi_fn, jac_fn, flat_fn
+        self.inverse, self.operating_point = inverse, operating_point
+        self._kernels: dict[tuple[bytes, bytes], StepKernel] = {}
+
+    @classmethod
+    def compile(
+        cls, vc: VerifiedCertificate, *, operating_point: Sequence[float] | None = None, inverse: str = "auto"
+    ) -> Coordinates:
+        """The coordinates of ``vc``. ``inverse`` is ``"auto"`` (closed form where it exists,
+        else Newton), ``"closed-form"`` (a :class:`ConfigError` if there is none on the
+        operating point's branch) or ``"newton"``."""
+        if inverse not in INVERSE_METHODS:
+            raise ConfigError(f"inverse must be 'auto', 'closed-form' or 'newton', not {inverse!r}")
+        values = vc.system.parameter_values()
+        xi = tuple(vc.xi)
+        z_syms = sp.symbols(f"z1:{len(xi) + 1}", real=True)
+        phi = [p.subs(values) for p in vc.phi]
+        phi_fn = VectorFunction([xi], phi, name="phi")
+        jac_fn = VectorFunction([xi], list(sp.Matrix(phi).jacobian(xi)), name="dphi")
+        flat_fn = VectorFunction([xi], [e.subs(values) for e in vc.flat_outputs], name="flat_outputs")
+        point = full_operating_point(vc, operating_point)
+        closed = None
+        if inverse != "newton":
+            closed = solve_closed_form(phi, xi, z_syms, point)
+            if closed is None and inverse == "closed-form":
+                raise ConfigError("no closed-form inverse of Φ on the branch through the operating point")
+        return cls(xi, z_syms, phi_fn, jac_fn, flat_fn, PhiInverse(phi_fn, jac_fn, z_syms, closed), point)
+
+    def with_inverse(self, inverse: PhiInverse) -> Coordinates:
+        """The same Φ, DΦ, L·Φ with another Φ⁻¹ (and kernels of their own)."""
+        return Coordinates(self.xi, self.z_syms, self.phi_fn, self.jac_fn, self.flat_fn, inverse, self.operating_point)
+
+    def phi(self, xi: np.ndarray) -> np.ndarray:
+        """z = Φ(ξ)."""
+        return self.phi_fn(xi)
+
+    def jacobian(self, xi: np.ndarray) -> np.ndarray:
+        """DΦ(ξ), shape (…, n, n)."""
+        xi = np.asarray(xi, dtype=float)
+        return self.jac_fn(xi).reshape(xi.shape[:-1] + (self.n, self.n))
+
+    def flat_outputs(self, xi: np.ndarray) -> np.ndarray:
+        """The continuous flat outputs L·Φ(ξ)."""
+        return self.flat_fn(xi)
+
+    def kernel(self, A_h: np.ndarray, B_h: np.ndarray, v: Sequence[sp.Symbol]) -> StepKernel:
+        """The fused step Φ → A_hΦ + B_hv → Φ⁻¹ for this pair, compiled on first use."""
+        key = (np.asarray(A_h, dtype=float).tobytes(), np.asarray(B_h, dtype=float).tobytes())
+        if key not in self._kernels:
+            self._kernels[key] = StepKernel(self, A_h, B_h, v)
+        return self._kernels[key]
