@@ -242,9 +242,10 @@ def bench_run(quick: bool) -> dict:
 def bench_sweep(quick: bool) -> dict:
     import flatdisc as fd
     from flatdisc.cli import bundled_example
+    from flatdisc.control.controller import TrackingController
     from flatdisc.simulation.closed_loop import simulate
     from flatdisc.simulation.plant import Plant
-    from flatdisc.simulation.sweep import box_samples, sweep
+    from flatdisc.simulation.sweep import box_samples, plant_for, sweep
     from flatdisc.studies.experiment import run_experiment
 
     problem = fd.load(bundled_example("seed"))
@@ -254,7 +255,8 @@ def bench_sweep(quick: bool) -> dict:
     x0 = box_samples(sim.initial_state, 0.05, N, 0)
     y0 = np.array(sim.initial_compensator)
     t = time.perf_counter()
-    res = sweep(exp.model, problem.system, exp.reference, exp.K, x0, y0, reset_every=sim.reset_every)
+    controller = TrackingController(exp.K, exp.reference)
+    res = sweep(exp.model, plant_for(problem.system), controller, x0, y0, reset_every=sim.reset_every)
     batched = time.perf_counter() - t
     subset = 5 if quick else 20
     plant = Plant(problem.system, method=sim.method, rtol=sim.rtol, atol=sim.atol)

@@ -11,11 +11,13 @@ import numpy as np
 import pytest
 
 import flatdisc.cli as cli
+from flatdisc.chart_exit import ChartExit
 from flatdisc.commands import sweep as sweep_cmd
+from flatdisc.control.controller import TrackingController
 from flatdisc.errors import ConfigError
 from flatdisc.simulation.batched_plant import BatchedPlant
 from flatdisc.simulation.plant import Plant
-from flatdisc.simulation.sweep import box_samples, sweep
+from flatdisc.simulation.sweep import box_samples, plant_for, sweep
 from flatdisc.studies.experiment import run_experiment, summary
 from flatdisc.studies.monte_carlo import read_initial_states, run_study
 
@@ -30,19 +32,13 @@ def nominal(seed_problem):
     return run_experiment(seed_problem, progress=False)
 
 
-def _sweep(exp, x0, **kw):
+def _sweep(exp, x0, *, integrator="rk4", substeps=4, record=()):
     p = exp.problem
     sim = p.simulation
-    return sweep(
-        exp.model,
-        p.system,
-        exp.reference,
-        exp.K,
-        x0,
-        np.array(sim.initial_compensator),
-        reset_every=sim.reset_every,
-        **kw,
-    )
+    plant = plant_for(p.system, integrator, substeps=substeps, method=sim.method, rtol=sim.rtol, atol=sim.atol)
+    controller = TrackingController(exp.K, exp.reference)
+    y0 = np.array(sim.initial_compensator)
+    return sweep(exp.model, plant, controller, x0, y0, reset_every=sim.reset_every, record=record)
 
 
 @pytest.fixture(scope="module")
@@ -73,11 +69,31 @@ def test_solve_ivp_sweep_equals_run_sample_by_sample(seed_problem, nominal, exac
             assert exact.exit_step[i] == r.error.step and exact.reason[i] in r.error.reason
 
 
+def test_run_is_the_one_sample_loop(nominal):
+    """`run` and a B = 1 sweep with the solve_ivp plant are one loop: the same signals, bitwise."""
+    sim = nominal.problem.simulation
+    one = _sweep(nominal, np.array([sim.initial_state]), integrator="solve_ivp", record=[0])
+    r, sig = nominal.result, one.signals[0]
+    assert one.status == ["complete"] and one.steps_completed[0] == r.steps == one.steps
+    for key in ("x_model", "x_plant", "y", "z", "u", "v"):
+        np.testing.assert_array_equal(np.array(getattr(sig, key)), getattr(r, key))
+    assert sig.resets == r.resets
+    np.testing.assert_array_equal(one.tracking_error_final[0], np.abs(r.flat_plant[-1] - r.flat_ref[-1]))
+    assert one.relative_error_max[0] == r.relative_error.max()
+    assert one.flatness_residual_max[0] == r.residual.max()
+
+
 def test_chart_exits_are_recorded_and_do_not_stop_the_others(exact):
     assert exact.status == ["complete", "chart_exit", "chart_exit", "complete"]
     assert exact.exit_step[1] == 3 and "negative discriminant" in exact.reason[1]
     assert exact.exit_step[2] == 0 and "ψ is singular" in exact.reason[2]
-    assert exact.counts() == {"complete": 2, "chart_exit": 2, "plant_failure": 0}
+    assert exact.counts() == {"complete": 2, "chart_exit": 2, "plant_failure": 0, "model_blow_up": 0}
+    assert exact.chart_exit.tolist() == [
+        ChartExit.OK,
+        ChartExit.DISCRIMINANT,
+        ChartExit.FEEDBACK_SINGULAR,
+        ChartExit.OK,
+    ]
     assert exact.exit_time(1) == pytest.approx(0.15)
     assert np.isfinite(exact.tracking_error_final).all()
 

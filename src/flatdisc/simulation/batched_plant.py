@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import PlantError
 from ..model.system import ContinuousSystem
 from ..scheme.codegen import VectorFunction
 from .plant import BLOW_UP
@@ -49,3 +50,17 @@ class BatchedPlant:
                 x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             ok = np.isfinite(x).all(axis=-1) & (np.abs(x).max(axis=-1) <= BLOW_UP)
         return x, ok
+
+    def info(self, h: float) -> dict:
+        """The integrator's settings, as the sweep reports them."""
+        return {"method": "rk4", "substeps": self.substeps, "dt": float(h) / self.substeps}
+
+    def advance_batch(
+        self, x: np.ndarray, u: np.ndarray, t0: float, h: float
+    ) -> tuple[np.ndarray, np.ndarray, list[PlantError | None]]:
+        """(x(t0 + h), ok, errors) like :meth:`flatdisc.simulation.plant.Plant.advance_batch`
+        (the system is autonomous: t0 is not used)."""
+        out, ok = self.advance(x, u, h)
+        why = "the plant state blew up (non-finite or larger than 1e8)"
+        errors = [None if good else PlantError(why, state=xi) for good, xi in zip(ok.tolist(), x, strict=True)]
+        return out, ok, errors

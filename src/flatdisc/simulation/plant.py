@@ -25,6 +25,26 @@ class Plant:
         self.method, self.rtol, self.atol = method, rtol, atol
         self._last_step: float | None = None
 
+    def info(self, h: float) -> dict:
+        """The integrator's settings, as the sweep reports them."""
+        return {"method": "solve_ivp", "solver": self.method, "rtol": self.rtol, "atol": self.atol}
+
+    def advance_batch(
+        self, x: np.ndarray, u: np.ndarray, t0: float, h: float
+    ) -> tuple[np.ndarray, np.ndarray, list[PlantError | None]]:
+        """(x(t0 + h), ok, errors) for a batch (B, n) of states under inputs (B, m), one
+        :meth:`advance` per sample in order (the step-size warm start carries over from
+        one sample to the next); a failed sample holds NaN and its :class:`PlantError`."""
+        out = np.full(np.shape(x), np.nan)
+        ok = np.ones(len(out), dtype=bool)
+        errors: list[PlantError | None] = [None] * len(out)
+        for i in range(len(out)):
+            try:
+                out[i] = self.advance(x[i], u[i], t0, t0 + h)
+            except PlantError as exc:
+                ok[i], errors[i] = False, exc
+        return out, ok, errors
+
     def rhs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         try:
             return np.array(self._f(*x, *u), dtype=float)

@@ -20,12 +20,13 @@ import numpy as np
 import sympy as sp
 
 from ..config import Problem, read_text
+from ..control.controller import TrackingController
 from ..control.reference import discrete_reference
 from ..errors import ConfigError
 from ..figures.sweep import histogram_png
 from ..io.files import atomic_write_bytes, atomic_write_text, csv_text, json_text
 from ..io.progress import Progress
-from ..simulation.sweep import COMPLETE, SweepResult, box_samples, sweep
+from ..simulation.sweep import COMPLETE, SweepResult, box_samples, plant_for, sweep
 from .experiment import prepare
 
 DEFAULT_RADIUS = 0.05
@@ -152,23 +153,12 @@ def run_study(
         source = source or {"kind": "array", "samples": len(x0)}
     plant_opts = {"method": sim.method, "rtol": sim.rtol, "atol": sim.atol}
     checked = list(range(min(int(check), len(x0)))) if integrator == "rk4" else []
+    controller = TrackingController(K, ref)
     t1 = time.perf_counter()
     bar = Progress(steps, f"sweep of {len(x0)}") if progress else None
     try:
-        result = sweep(
-            model,
-            problem.system,
-            ref,
-            K,
-            x0,
-            y0,
-            reset_every=sim.reset_every,
-            integrator=integrator,
-            substeps=substeps,
-            record=checked,
-            progress=bar,
-            **plant_opts,
-        )
+        plant = plant_for(problem.system, integrator, substeps=substeps, **plant_opts)
+        result = sweep(model, plant, controller, x0, y0, reset_every=sim.reset_every, record=checked, progress=bar)
     finally:
         if bar is not None:
             bar.close()
@@ -176,17 +166,9 @@ def run_study(
     accuracy = None
     if checked:
         t2 = time.perf_counter()
+        plant = plant_for(problem.system, "solve_ivp", **plant_opts)
         exact = sweep(
-            model,
-            problem.system,
-            ref,
-            K,
-            x0[checked],
-            y0[checked],
-            reset_every=sim.reset_every,
-            integrator="solve_ivp",
-            record=range(len(checked)),
-            **plant_opts,
+            model, plant, controller, x0[checked], y0[checked], reset_every=sim.reset_every, record=range(len(checked))
         )
         accuracy = _accuracy(result, exact, checked, plant_opts)
         timings["accuracy_check"] = time.perf_counter() - t2

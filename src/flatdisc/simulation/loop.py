@@ -1,0 +1,296 @@
+"""The paper's sampled-data loop (seed-paper.tex §IV-C, §V), once, for a batch of B
+initial states (B = 1 for ``flatdisc run``, B = N for ``flatdisc sweep``).
+
+At each sample k, for every sample b still running, with model state ξ[k] = (x[k], y[k]):
+
+    z[k] = Φ(ξ[k]),  v[k] = v*[k] + K (z[k] − z*[k])  (the controller),
+    u[k] = ψ(x[k], y[k], v[k]),
+    x(kh) → x((k+1)h) under u[k] held (the plant object: solve_ivp per sample or batched RK4),
+    ξ[k+1] = F_h(ξ[k], v[k]),  x[k+1] ← x((k+1)h) every ``reset_every`` steps (0: never).
+
+A sample stops at the first step it cannot complete: the feedback ψ or the step F_h is not
+defined there (a chart exit, recorded with its :class:`~flatdisc.chart_exit.ChartExit`
+code), the plant fails, or the model state exceeds :data:`MODEL_BLOW_UP`. The others go on.
+Per sample the loop keeps the sweep's figures of merit (the final tracking error, the
+maxima of the relative model error ‖x[k] − x(kh)‖/‖x(kh)‖ and of the flatness residual
+‖Φ(ξ[k+1]) − (A_hΦ(ξ[k]) + B_h v[k])‖∞), and every signal of the samples in
+``LoopSpec.record``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from ..chart_exit import ChartExit
+from ..control.controller import TrackingController
+from ..errors import ChartError, LocatedError, PlantError
+from ..scheme.lifted import DiscreteModel
+
+MODEL_BLOW_UP = 1e12
+COMPLETE, CHART_EXIT, PLANT_FAILURE, MODEL_BLOW_UP_STATUS = "complete", "chart_exit", "plant_failure", "model_blow_up"
+STATUSES = (COMPLETE, CHART_EXIT, PLANT_FAILURE, MODEL_BLOW_UP_STATUS)
+KEYWORDS = (  # the scheme's reason texts → ChartExit, until the scheme reports codes itself
+    ("negative discriminant", ChartExit.DISCRIMINANT),
+    ("singular closed-form", ChartExit.SINGULAR_INVERSE),
+    ("not finite", ChartExit.NOT_FINITE),
+    ("another branch", ChartExit.BRANCH),
+    ("singular DΦ", ChartExit.NEWTON_SINGULAR),
+    ("needs a guess", ChartExit.NO_GUESS),
+    ("Newton", ChartExit.NEWTON),
+)
+
+
+class BatchPlant(Protocol):
+    """The plant object of the loop: :class:`.plant.Plant` or :class:`.batched_plant.BatchedPlant`."""
+
+    def advance_batch(
+        self, x: np.ndarray, u: np.ndarray, t0: float, h: float
+    ) -> tuple[np.ndarray, np.ndarray, list[PlantError | None]]: ...
+
+    def info(self, h: float) -> dict: ...
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """How the loop runs: the model's reset period (0: never) and the samples whose
+    signals are all recorded (``flatdisc run`` records its one sample)."""
+
+    reset_every: int = 0
+    record: tuple[int, ...] = ()
+
+
+@dataclass
+class Signals:
+    """Every signal of one recorded sample, k = 0..K (K = steps completed): ``x_model[k]``
+    the model's x before any reset at k, ``x_plant[k]`` = x(kh), ``y``, ``z`` after the
+    reset; ``u``, ``v`` and ``z_raw`` (Φ(ξ[k+1]) before the reset) per completed step."""
+
+    x_model: list = field(default_factory=list)
+    x_plant: list = field(default_factory=list)
+    y: list = field(default_factory=list)
+    z: list = field(default_factory=list)
+    u: list = field(default_factory=list)
+    v: list = field(default_factory=list)
+    z_raw: list = field(default_factory=list)
+    resets: list[int] = field(default_factory=list)
+
+    def array(self, key: str, width: int) -> np.ndarray:
+        rows = getattr(self, key)
+        return np.array(rows, dtype=float).reshape(len(rows), width)
+
+
+@dataclass
+class LoopResult:
+    """Per-sample outcome of B closed loops (see the module docstring).
+
+    ``status[b]`` is one of :data:`STATUSES`; ``exit_step[b]`` (−1 for a complete sample) is
+    the step that could not be completed, ``reason[b]`` says why, ``chart_exit[b]`` is the
+    :class:`ChartExit` code (``OK`` unless the status is ``"chart_exit"``) and
+    ``errors[b]`` the located error of a stopped sample. ``signals`` holds the recorded
+    samples' :class:`Signals`.
+    """
+
+    x0: np.ndarray
+    y0: np.ndarray
+    h: float
+    steps: int
+    status: list[str]
+    steps_completed: np.ndarray
+    exit_step: np.ndarray
+    reason: list[str]
+    chart_exit: np.ndarray
+    tracking_error_final: np.ndarray
+    relative_error_max: np.ndarray
+    flatness_residual_max: np.ndarray
+    integrator: dict
+    errors: dict[int, LocatedError] = field(default_factory=dict)
+    signals: dict[int, Signals] = field(default_factory=dict)
+
+
+def chart_exit_codes(why: np.ndarray, *, feedback: bool) -> tuple[np.ndarray, list[str]]:
+    """(ChartExit codes, texts) of the failed samples' reasons, which the scheme gives as
+    ChartExit codes or as texts."""
+    why = np.asarray(why).reshape(-1)
+    if why.dtype.kind in "iu":
+        codes = why.astype(np.int8)
+        return codes, [ChartExit(int(c)).message for c in codes]
+    texts = [str(w) for w in why.tolist()]
+    return np.array([_classify(t, feedback) for t in texts], dtype=np.int8), texts
+
+
+def _classify(text: str, feedback: bool) -> ChartExit:
+    if feedback:
+        return ChartExit.FEEDBACK_SINGULAR if "singular" in text else ChartExit.FEEDBACK_NOT_FINITE
+    return next((code for word, code in KEYWORDS if word in text), ChartExit.BOUNDARY)
+
+
+class _Batch:
+    """The running state of the B loops and the per-sample figures of merit."""
+
+    def __init__(self, model: DiscreteModel, x0: np.ndarray, y0: np.ndarray, record: Sequence[int]) -> None:
+        self.model = model
+        self.n = x0.shape[1]
+        B = len(x0)
+        self.xi = np.concatenate([x0, y0], axis=1)
+        self.xp = x0.copy()
+        self.z = model.phi(self.xi)
+        self.rel_max, self.res_max = np.zeros(B), np.zeros(B)
+        self.done, self.exit_step = np.zeros(B, dtype=int), np.full(B, -1)
+        self.status, self.reason = [COMPLETE] * B, [""] * B
+        self.chart_exit = np.full(B, int(ChartExit.OK), dtype=np.int8)
+        self.errors: dict[int, LocatedError] = {}
+        self.signals = {int(i): Signals() for i in record}
+        for i, s in self.signals.items():
+            self._record_state(s, self.xi[i, : self.n], i)
+
+    def _record_state(self, s: Signals, pred: np.ndarray, i: int) -> None:
+        s.x_model.append(np.array(pred))
+        s.x_plant.append(self.xp[i].copy())
+        s.y.append(self.xi[i, self.n :].copy())
+        s.z.append(self.z[i].copy())
+
+    def stop(self, idx: np.ndarray, status: str, errors: Sequence[LocatedError], k: int, codes=None) -> None:
+        """Stop the samples ``idx`` at step k (time kh) with their errors."""
+        h = self.model.h
+        for j, (i, exc) in enumerate(zip(idx.tolist(), errors, strict=True)):
+            self.status[i], self.reason[i], self.exit_step[i] = status, exc.reason, k
+            self.errors[i] = exc.located(step=k, time=k * h)
+            if codes is not None:
+                self.chart_exit[i] = codes[j]
+
+    def stop_chart(self, idx: np.ndarray, why: np.ndarray, k: int, *, feedback: bool) -> None:
+        codes, texts = chart_exit_codes(why, feedback=feedback)
+        errors = [
+            ChartError(t, state=self.xi[i].copy(), code=ChartExit(int(c)))
+            for i, t, c in zip(idx.tolist(), texts, codes.tolist(), strict=True)
+        ]
+        self.stop(idx, CHART_EXIT, errors, k, codes)
+
+    def phi(self, xi: np.ndarray) -> np.ndarray:
+        """Φ of a batch; one sample through the one-point code (the same values, faster)."""
+        return self.model.phi(xi[0])[None, :] if len(xi) == 1 else self.model.phi(xi)
+
+    def commit(self, a: np.ndarray, k: int, v: np.ndarray, xi_next: np.ndarray, x_next: np.ndarray, reset: bool):
+        """Step k is complete for the samples ``a``: record it and move them on."""
+        n, lin = self.n, self.model.linear
+        z_next = self.phi(xi_next)
+        res = np.abs(z_next - (self.z[a] @ lin.A_h.T + v @ lin.B_h.T)).max(axis=-1)
+        self.res_max[a] = np.maximum(self.res_max[a], res)
+        pred = xi_next[:, :n]
+        rel = _norm(pred - x_next) / np.maximum(_norm(x_next), 1e-300)
+        self.rel_max[a] = np.maximum(self.rel_max[a], rel)
+        z_raw = z_next
+        if reset:
+            xi_next = np.concatenate([x_next, xi_next[:, n:]], axis=1)
+            z_next = self.phi(xi_next)
+        self.xi[a], self.xp[a], self.z[a] = xi_next, x_next, z_next
+        self.done[a] = k + 1
+        for i, s in self.signals.items():
+            j = np.flatnonzero(a == i)
+            if j.size:
+                j = int(j[0])
+                s.v.append(v[j].copy())
+                s.z_raw.append(z_raw[j].copy())
+                if reset:
+                    s.resets.append(k + 1)
+                self._record_state(s, pred[j], i)
+
+    def tracking_error_final(self, flat_ref: np.ndarray) -> np.ndarray:
+        """|φ(x(t), y[k]) − φ*(t)| at the last sample k = steps completed of each sample."""
+        flat = self.model.flat_outputs(np.concatenate([self.xp, self.xi[:, self.n :]], axis=1))
+        return np.abs(flat - flat_ref[self.done])
+
+
+def _norm(d: np.ndarray) -> np.ndarray:
+    """‖d‖₂ along the last axis (NumPy's ``linalg.norm`` formula, without its overhead)."""
+    return np.sqrt(np.add.reduce(d * d, axis=-1))
+
+
+def _masked(masked: Callable, point: Callable, xi: np.ndarray, v: np.ndarray, width: int):
+    """(out, ok, why) of a model map for the batch (``masked``); a batch of one sample
+    through the model's one-point code (``point``, raising :class:`ChartError`): the same
+    values, without the batched code's overhead per call."""
+    if len(xi) != 1:
+        return masked(xi, v)
+    try:
+        out = np.asarray(point(xi[0], v[0]), dtype=float).reshape(1, width)
+    except ChartError as exc:
+        return np.full((1, width), np.nan), np.zeros(1, dtype=bool), np.array([exc.reason], dtype=object)
+    return out, np.ones(1, dtype=bool), np.array([""], dtype=object)
+
+
+def _step(batch: _Batch, plant: BatchPlant, controller: TrackingController, a: np.ndarray, k: int, spec: LoopSpec):
+    """One sample interval for the running samples ``a``; returns those still running."""
+    model, h = batch.model, batch.model.h
+    xi_a = batch.xi[a]
+    v = controller.output(k, batch.z[a])
+    u, ok, why = _masked(model.feedback_masked, model.feedback, xi_a, v, model.n_u)
+    if not ok.all():
+        batch.stop_chart(a[~ok], why[~ok], k, feedback=True)
+        a, xi_a, v, u = a[ok], xi_a[ok], v[ok], u[ok]
+    x_next, ok, errors = plant.advance_batch(batch.xp[a], u, k * h, h)
+    if not ok.all():
+        batch.stop(a[~ok], PLANT_FAILURE, [e for e, good in zip(errors, ok.tolist(), strict=True) if not good], k)
+        a, xi_a, v, u, x_next = a[ok], xi_a[ok], v[ok], u[ok], x_next[ok]
+    xi_next, ok, why = _masked(model.step_masked, model.step, xi_a, v, model.n_xi)
+    if not ok.all():
+        batch.stop_chart(a[~ok], why[~ok], k, feedback=False)
+        a, xi_a, v, u, xi_next, x_next = a[ok], xi_a[ok], v[ok], u[ok], xi_next[ok], x_next[ok]
+    big = ~(np.abs(xi_next).max(axis=-1) <= MODEL_BLOW_UP)
+    if big.any():
+        why = f"the model state blew up (larger than {MODEL_BLOW_UP:g})"
+        batch.stop(a[big], MODEL_BLOW_UP_STATUS, [ChartError(why, state=batch.xi[i].copy()) for i in a[big]], k)
+        a, v, u, xi_next, x_next = a[~big], v[~big], u[~big], xi_next[~big], x_next[~big]
+    for i, uj in zip(a.tolist(), u, strict=True):
+        if i in batch.signals:
+            batch.signals[i].u.append(uj.copy())
+    batch.commit(a, k, v, xi_next, x_next, bool(spec.reset_every) and (k + 1) % spec.reset_every == 0)
+    return a
+
+
+def closed_loop(
+    model: DiscreteModel,
+    plant: BatchPlant,
+    controller: TrackingController,
+    x0: np.ndarray,
+    y0: np.ndarray,
+    spec: LoopSpec,
+    progress: Callable[[int], None] | None = None,
+) -> LoopResult:
+    """Run B = len(x0) closed loops for ``controller.steps`` steps; see the module docstring.
+
+    x0 is (B, n); y0 is (B, r) or (r,) (the same compensator state for every sample).
+    """
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    B, n = x0.shape
+    r = model.n_xi - n
+    y0 = np.broadcast_to(np.asarray(y0, dtype=float).reshape(-1, r) if r else np.zeros((1, 0)), (B, r)).copy()
+    batch = _Batch(model, x0, y0, spec.record)
+    active = np.arange(B)
+    for k in range(controller.steps):
+        active = _step(batch, plant, controller, active, k, spec)
+        if active.size == 0:
+            break
+        if progress is not None:
+            progress(k + 1)
+    return LoopResult(
+        x0=x0,
+        y0=y0,
+        h=model.h,
+        steps=controller.steps,
+        status=batch.status,
+        steps_completed=batch.done,
+        exit_step=batch.exit_step,
+        reason=batch.reason,
+        chart_exit=batch.chart_exit,
+        tracking_error_final=batch.tracking_error_final(controller.reference.flat),
+        relative_error_max=batch.rel_max,
+        flatness_residual_max=batch.res_max,
+        integrator=plant.info(model.h),
+        errors=batch.errors,
+        signals=batch.signals,
+    )
