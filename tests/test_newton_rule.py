@@ -92,6 +92,16 @@ def test_a_stalled_newton_raises_a_chart_error_with_its_code(stalling):
     assert located.code is ChartExit.NEWTON and located.step == 3 and "no descent step" in str(located)
 
 
+def test_newton_without_a_guess_is_the_no_guess_exit(stalling):
+    """As the exported C's NULL guess: a NO_GUESS code per sample, a ChartError with it."""
+    z = np.zeros((3, 2))
+    xi, ok, code = stalling.solve(z)
+    assert not ok.any() and np.isnan(xi).all() and (code == ChartExit.NO_GUESS).all()
+    with pytest.raises(ChartError, match="needs a guess") as err:
+        stalling(z[0])
+    assert err.value.code is ChartExit.NO_GUESS
+
+
 def test_iteration_limit_is_a_newton_exit_with_its_own_message():
     """Newton's correct DΦ but one iteration allowed from far away: NEWTON, not stalled."""
     inverse = PhiInverse(

@@ -152,8 +152,10 @@ class PhiInverse:
         if self.closed_form is not None:
             xi, ok, code = self._closed(z)
             return xi, ok, code, np.zeros(ok.shape, dtype=bool)
-        if guess is None:
-            raise ValueError("Newton inverse needs a guess (the current state)")
+        if guess is None:  # a chart exit of every sample, as the exported C returns it
+            batch = z.shape[:-1]
+            code = np.full(batch, ChartExit.NO_GUESS, dtype=np.int8)
+            return np.full(z.shape, np.nan), np.zeros(batch, dtype=bool), code, np.zeros(batch, dtype=bool)
         guess = np.asarray(guess, dtype=float)
         point = self._newton_point(z, guess) if z.shape == (self.n,) and guess.shape == (self.n,) else None
         if point is not None:
