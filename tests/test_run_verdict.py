@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import flatdisc as fd
+from flatdisc.chart_exit import ChartExit
 from flatdisc.cli import bundled_example, main
 from flatdisc.errors import ChartError, ConfigError, InverseError
 from flatdisc.examples_path import bundled_example as example_path
@@ -242,6 +243,8 @@ def test_chart_exit_reaches_the_boundary(seed_problem):
     assert not r.complete and r.exit_kind == "boundary"
     assert type(r.error) is ChartError and "chart boundary" in str(r.error)
     assert summary(exp)["verdict"] == "chart_exit"
+    assert r.chart_exit is ChartExit.DISCRIMINANT and r.error.code is ChartExit.DISCRIMINANT
+    assert summary(exp)["error"]["chart_exit"] == "discriminant"
     # it is a real chart exit: the step's target w = A_hΦ(ξ[K]) + B_h v[K] has no real
     # preimage (negative discriminant of the quadratic in x3)
     k, xi = r.steps, np.asarray(r.error.state)
@@ -265,6 +268,7 @@ def test_newton_failure_inside_the_chart_is_an_inverse_error(unicycle_run):
     x0, y0 = np.array(sim.initial_state), np.array(sim.initial_compensator)
     r = simulate(weak, plant, ref, K, x0, y0, reset_every=0)
     assert not r.complete and r.exit_kind == "inverse" and isinstance(r.error, InverseError)
+    assert r.chart_exit is ChartExit.NEWTON
     assert r.error.step == 0
     # the same step with the real Newton iteration succeeds and stays inside the chart
     xi0 = np.concatenate([x0, y0])
@@ -284,4 +288,5 @@ def test_singular_feedback_names_the_boundary_factor(unicycle_run):
     r = simulate(model, plant, ref, K, np.array(p.simulation.initial_state), np.zeros(1), reset_every=0)
     assert not r.complete and r.exit_kind == "boundary" and r.error.step == 0
     assert type(r.error) is ChartError and "chart boundary speed = 0" in str(r.error)
+    assert r.chart_exit is ChartExit.FEEDBACK_SINGULAR
     assert tracking_verdict(r).verdict == "chart_exit"

@@ -183,6 +183,7 @@ def test_sweep_command_writes_outputs(tmp_path, capsys):
     data = json.loads((out / "sweep.json").read_text())
     assert data["samples"] == 4 and data["counts"]["chart_exit"] == 2
     assert [p["status"] for p in data["per_sample"]] == ["complete", "chart_exit", "chart_exit", "complete"]
+    assert [p["chart_exit"] for p in data["per_sample"]] == [None, "discriminant", "feedback_singular", None]
     assert data["per_sample"][1]["exit_step"] == 3 and data["integrator"]["accuracy"]["checked_samples"] == [0]
     rows = (out / "sweep.csv").read_text().splitlines()
     assert len(rows) == 5 and rows[0].startswith("index,status,steps_completed")

@@ -92,7 +92,8 @@ def format_sweep(summ: dict, out: Path) -> str:
     c = summ["counts"]
     lines = [
         f"{summ['name']}: {summ['samples']} closed loops of {summ['steps']} steps of h = {summ['h']} s: "
-        f"{c['complete']} complete, {c['chart_exit']} left the chart, {c['plant_failure']} plant failures",
+        f"{c['complete']} complete, {c['chart_exit']} left the chart, {c['plant_failure']} plant failures"
+        + (f", {c['model_blow_up']} model blow-ups" if c.get("model_blow_up") else ""),
         f"  scheme: {summ['scheme']}",
         f"  {summ['integrator']['text']}",
     ]

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..chart_exit import ChartExit
 from ..control.controller import TrackingController
 from ..model.system import ContinuousSystem
 from ..scheme.lifted import DiscreteModel
@@ -59,6 +60,11 @@ class SweepResult(LoopResult):
 
     def counts(self) -> dict[str, int]:
         return {s: self.status.count(s) for s in STATUSES}
+
+    def chart_exit_label(self, i: int) -> str | None:
+        """The :attr:`ChartExit.label` of sample i's chart exit (None if it did not leave the chart)."""
+        code = ChartExit(int(self.chart_exit[i]))
+        return None if code is ChartExit.OK else code.label
 
     def exit_time(self, i: int) -> float | None:
         return None if self.exit_step[i] < 0 else float(self.exit_step[i] * self.h)

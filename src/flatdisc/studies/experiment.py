@@ -156,6 +156,7 @@ def summary(exp: Experiment) -> dict[str, Any]:
             "message": str(r.error),
             "step": r.error.step,
             "time": r.error.time,
+            "chart_exit": r.chart_exit.label if r.chart_exit else None,
         }
     return out
 

@@ -241,6 +241,7 @@ def study_summary(study: Study) -> dict[str, Any]:
                 "exit_step": None if r.exit_step[i] < 0 else int(r.exit_step[i]),
                 "exit_time": r.exit_time(i),
                 "reason": r.reason[i] or None,
+                "chart_exit": r.chart_exit_label(i),
                 "x0": r.x0[i],
                 "y0": r.y0[i],
                 "tracking_error_final": r.tracking_error_final[i],
@@ -283,7 +284,7 @@ def study_table(study: Study) -> str:
         + [f"{x}_0" for x in xs]
         + [f"{y}_0" for y in ys]
         + [f"tracking_error_final_{j + 1}" for j in range(m)]
-        + ["tracking_error_final_max", "relative_error_max", "flatness_residual_max"]
+        + ["tracking_error_final_max", "relative_error_max", "flatness_residual_max", "chart_exit"]
     )
     rows = []
     for i in range(r.count):
@@ -291,6 +292,7 @@ def study_table(study: Study) -> str:
             [i, r.status[i], int(r.steps_completed[i]), None if r.exit_step[i] < 0 else int(r.exit_step[i])]
             + [r.exit_time(i), r.reason[i] or None, *r.x0[i], *r.y0[i], *r.tracking_error_final[i]]
             + [float(r.tracking_error_final[i].max()), r.relative_error_max[i], r.flatness_residual_max[i]]
+            + [r.chart_exit_label(i)]
         )
     return csv_text(header, rows)
 
