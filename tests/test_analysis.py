@@ -161,6 +161,7 @@ def test_pvtol_euler_loses_flatness(pvtol_problem):
     assert not res.flat and res.dimensions == (0,)
 
 
+@pytest.mark.slow
 def test_rk4_obstruction_below_double_precision_is_resolved():
     # at h = 0.05 RK4 of Diwold's extended system misses flatness by O(h⁵): double precision
     # cannot tell, the 40-digit rerun can

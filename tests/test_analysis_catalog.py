@@ -40,6 +40,7 @@ def problem(name: str) -> fd.Problem:
     return _problems[name]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(EXPECTED, key=str), ids=lambda c: "-".join(str(p) for p in c if p))
 def test_catalog_verdicts(case):
     name, scheme, system = case

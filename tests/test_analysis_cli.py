@@ -8,6 +8,8 @@ import pytest
 
 from flatdisc.cli import bundled_example
 
+from .helpers import same_expressions
+
 
 def symbolic_h(tmp_path, name):
     text = bundled_example(name).read_text().replace("h = 0.05\n", "")
@@ -28,7 +30,7 @@ def test_diwold_symbolic_h(tmp_path, cli):
     code, out, _ = cli("analyze", str(path), "--scheme", "flat", "--json")
     rep = json.loads(out)
     assert code == 0 and rep["flat"] is True and rep["static_feedback_linearizable"] is True
-    assert rep["dimensions"] == [1, 2] and rep["flat_output"] == ["x1/(x2 + 1)"]
+    assert rep["dimensions"] == [1, 2] and same_expressions(rep["flat_output"], ["x1/(1 + x2)"])
     assert rep["flat_output_check"]["is_flat_output"] is True
     assert rep["test"]["parameters"]["h"] and rep["test"]["seed"] == 0 and rep["test"]["point"]
 
@@ -37,7 +39,7 @@ def test_seed_default_scheme_is_flat(cli):
     code, out, _ = cli("analyze", str(bundled_example("seed")), "--json")
     rep = json.loads(out)
     assert code == 0 and rep["flat"] is True and rep["dimensions"] == [2, 4, 5]
-    assert rep["flat_output"] == ["x1 - x2**2", "x4"] and rep["scheme"].startswith("flat")
+    assert same_expressions(rep["flat_output"], ["x1 - x2**2", "x4"]) and rep["scheme"].startswith("flat")
     assert rep["continuous_flat_output_check"]["is_flat_output"] is True
 
 

@@ -28,18 +28,21 @@ from flatdisc.analysis.report import _verdict
 from flatdisc.config import load
 from flatdisc.errors import RefusalError
 
+from .helpers import same_expressions
+
 DATA = Path(__file__).parent / "data"
 FLEX = DATA / "flexjoint.toml"
 PVTOL_PC = DATA / "pvtol_pc.toml"
 
 
+@pytest.mark.slow
 def test_flexjoint_flat_scheme_verdict_and_check_agree():
     """At h = 0.01 the shifts of L_h·Φ = q1 are O(h^j)-close: double precision reads the
     ranks wrongly, the escalation decides both the test and the check, and they agree."""
     rep = analyze_file(FLEX)
     assert rep["verdict"] == "flat" and rep["flat"] is True
     assert rep["dimensions"] == [1, 2, 3, 4] and rep["static_feedback_linearizable"]
-    assert rep["flat_output"] == ["q1"]  # L_h·Φ of a single chain is its head
+    assert same_expressions(rep["flat_output"], ["q1"])  # L_h·Φ of a single chain is its head
     chk = rep["flat_output_check"]
     # x from (y, …, y⁺⁺⁺) and u from y⁺⁺⁺⁺: order 4, one new independent row per shift
     assert chk["is_flat_output"] and chk["decided"] and chk["order"] == 4

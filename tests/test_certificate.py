@@ -12,7 +12,7 @@ import sympy as sp
 import flatdisc as fd
 from flatdisc.certificate.linear import controllability_indices, flat_structure
 
-from .helpers import brunovsky
+from .helpers import brunovsky, same_expressions
 
 
 def test_seed_certificate(seed_vc):
@@ -61,8 +61,8 @@ def test_paper_printed_feedback_fails_in_z3_and_z5(seed_problem):
 def test_catalog_unicycle_and_pvtol_verify(unicycle_problem, pvtol_problem):
     uni = fd.verify(unicycle_problem.system, unicycle_problem.certificate)
     assert uni.kappa == (2, 2)
-    assert [str(e) for e in uni.flat_outputs] == ["px", "py"]
-    assert [str(c) for c in uni.chart_boundary] == ["xi"]
+    assert same_expressions(uni.flat_outputs, ["px", "py"])
+    assert same_expressions(uni.chart_boundary, ["xi"])
     pv = fd.verify(pvtol_problem.system, pvtol_problem.certificate)
     assert pv.kappa == (4, 4)
     assert "k1" in [str(c) for c in pv.chart_boundary]

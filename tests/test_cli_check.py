@@ -8,6 +8,8 @@ import pytest
 
 from flatdisc.cli import bundled_example
 
+from .helpers import same_expressions
+
 SEED = bundled_example("seed").read_text()
 
 
@@ -19,21 +21,21 @@ def test_check_seed_json(cli):
     assert rep["controllability_indices"] == [3, 2]
     assert rep["A"] == [[0, 1, 0, 0, 0], [0, 0, 1, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 1], [0, 0, 0, 0, 0]]
     assert rep["B"] == [[0, 0], [0, 0], [1, 0], [0, 0], [0, 1]]
-    assert rep["flat_outputs"] == ["x1 - x2**2", "x4"]
-    assert rep["chart_boundary"] == ["x3 - x4*y + 1"]
-    assert rep["discrete_flat_outputs"] == ["z1", "z4"]
+    assert same_expressions(rep["flat_outputs"], ["x1 - x2**2", "x4"])
+    assert same_expressions(rep["chart_boundary"], ["1 + x3 - x4*y"])
+    assert same_expressions(rep["discrete_flat_outputs"], ["z1", "z4"])
 
 
 def test_check_diwold_json(cli):
     code, out, _ = cli("check", str(bundled_example("diwold")), "--json")
     rep = json.loads(out)
-    assert code == 0 and rep["controllability_indices"] == [2] and rep["chart_boundary"] == ["x2 + 1"]
+    assert code == 0 and rep["controllability_indices"] == [2] and same_expressions(rep["chart_boundary"], ["1 + x2"])
 
 
 def test_check_reports_the_discrete_flat_output_of_implicit_euler(cli, write):
     text = bundled_example("diwold").read_text().replace("alpha = 0.0", "alpha = 1.0")
     code, out, _ = cli("check", str(write(text)), "--json")
-    assert code == 0 and json.loads(out)["discrete_flat_outputs"] == ["z1 - 0.05*z2"]
+    assert code == 0 and same_expressions(json.loads(out)["discrete_flat_outputs"], ["z1 - z2/20"])
 
 
 def test_text_output(cli):

@@ -86,6 +86,7 @@ def test_json_schema(seed_study, tmp_path):
     assert comparison_json(problem.name, res, {})["schemes"][0]["scheme"] == "flat-alpha-0"
 
 
+@pytest.mark.slow
 def test_cli_compare_verdicts_agree_with_analyze(capsys, tmp_path):
     from flatdisc.analysis import analyze_problem
     from flatdisc.cli import main

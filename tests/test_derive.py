@@ -84,6 +84,7 @@ def test_input_dependent_outputs_are_an_input_error():
         derive(problem.system, [px + V, py])
 
 
+@pytest.mark.slow
 def test_cli_derive_writes_a_config_check_and_run_accept(tmp_path, cli):
     out = tmp_path / "derived.toml"
     code, stdout, err = cli("derive", str(bundled_example("seed_flat_outputs")), "--json", "--write", str(out))

@@ -71,6 +71,7 @@ def test_certificates_reproduce_the_physics(crane, trailer):
         assert sp.simplify(sp.expand_trig(got - vel)) == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,horizon", [("crane", 6.0), ("trailer", 8.0)])
 def test_short_run_converges(name, horizon):
     problem = fd.load(bundled_example(name))
