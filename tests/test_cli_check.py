@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -46,11 +47,11 @@ def test_text_output(cli):
 @pytest.mark.parametrize(
     "old, new, fragment",
     [
-        ('"x1 - x2**2", "x2"', '"x1 - 2*x2**2", "x2"', "z1 = x1 - 2*x2**2"),
+        ('"x1 - x2**2", "x2"', '"x1 - 2*x2**2", "x2"', ("z1", "x1 - 2*x2**2")),
         (
             '"(v2 - y*v1 + (1 + x3)*y**3)/(1 + x3 - x4*y)"',
             '"(v2 + y*v1 - (1 + x3)*y**3)/(1 + x3 - x4*y)"',
-            "z3 = x3 + x4*y",
+            ("z3", "x3 + x4*y"),
         ),
     ],
 )
@@ -58,8 +59,12 @@ def test_failing_certificates_exit_3(old, new, fragment, cli, write):
     assert old in SEED
     code, _, err = cli("check", str(write(SEED.replace(old, new))))
     assert code == 3
-    assert "FlatnessError" in err and fragment in err
-    assert "Traceback" not in err
+    assert "FlatnessError" in err and "Traceback" not in err
+    # the failing component is named with its coordinate, compared as an expression
+    component, coordinate = fragment
+    printed = re.search(rf"\b{component} = ([^:;]+):", err)
+    assert printed is not None, err
+    assert same_expressions([printed.group(1)], [coordinate])
 
 
 @pytest.mark.parametrize(
