@@ -164,15 +164,37 @@ def check_initial_state(model: DiscreteModel, xi0: np.ndarray, v0: np.ndarray, *
       Φ⁻¹ returns another preimage of Φ(ξ₀) (another branch than the operating point's).
     """
     xi0 = np.asarray(xi0, dtype=float)
-    v0 = np.asarray(v0, dtype=float)
     lead = f"{where}: " if where else ""
     state = f"the initial state ξ₀ = (x₀, y₀) = {_fmt(xi0)}"
+    z0 = _require_inside(model, xi0, np.asarray(v0, dtype=float), lead, state)
+    if model.inverse.closed_form is not None:
+        guess = None
+    else:
+        sign = np.where(np.arange(len(xi0)) % 2 == 0, 1.0, -1.0)
+        guess = xi0 + 1e-6 * (1.0 + np.abs(xi0)) * sign
+    with np.errstate(all="ignore"):
+        back, ok, code = model.inverse.solve(z0, guess)
+    if bool(np.all(ok)):
+        _require_round_trip(model, xi0, z0, back, guess is None, lead, state)
+        return
+    _, res = _closest_preimage(model, z0, xi0 if guess is None else guess)
+    why = np.asarray(model.inverse.reasons(code, z0, guess)).reshape(-1)[0]
+    raise InverseError(
+        f"{lead}before the first step, Φ⁻¹(Φ(ξ₀)) failed at the initial state (no chart boundary factor vanishes "
+        f"there): {why}, while a least-squares solve of Φ(ξ) = Φ(ξ₀) from the same start reaches the residual "
+        f"{res:.2e}",
+        state=xi0,
+    )
+
+
+def _require_inside(model: DiscreteModel, xi0: np.ndarray, v0: np.ndarray, lead: str, state: str) -> np.ndarray:
+    """Φ(ξ₀), after checking that it is finite, that no chart boundary factor is undefined
+    or vanishes at (ξ₀, v₀) and that ψ(ξ₀, v₀) is defined; else a :class:`ConfigError`."""
     with np.errstate(all="ignore"):
         z0 = model.phi(xi0)
     if not np.isfinite(z0).all():
         raise ConfigError(f"{lead}{state} is outside the chart: Φ(ξ₀) = {_fmt(z0)} is not finite")
-    boundary = ChartBoundary(model)
-    for b in boundary.values(xi0, v0):
+    for b in ChartBoundary(model).values(xi0, v0):
         if math.isnan(b.relative):
             raise ConfigError(f"{lead}{state} is outside the chart: the chart boundary factor {b.factor} is undefined")
         if not b.relative > ON_BOUNDARY_INITIAL:
@@ -185,44 +207,35 @@ def check_initial_state(model: DiscreteModel, xi0: np.ndarray, v0: np.ndarray, *
         ) from None
     if not np.isfinite(u0).all():  # pragma: no cover - feedback() raises on non-finite values
         raise ConfigError(f"{lead}the feedback at {state} is not finite: u₀ = {_fmt(u0)}")
+    return z0
+
+
+def _require_round_trip(
+    model: DiscreteModel, xi0: np.ndarray, z0: np.ndarray, back: np.ndarray, closed: bool, lead: str, state: str
+) -> None:
+    """‖Φ⁻¹(Φ(ξ₀)) − ξ₀‖∞ ≤ (1e-8 + 1e-13 κ₁(DΦ(ξ₀)))(1 + ‖ξ₀‖∞) for the computed
+    ``back`` = Φ⁻¹(Φ(ξ₀)); else a :class:`ConfigError` (another branch of a closed-form
+    Φ⁻¹) or an :class:`InverseError`."""
     J = model.jacobian(xi0)
     with np.errstate(all="ignore"):
         try:
             kappa = float(np.linalg.cond(J, 1)) if np.isfinite(J).all() else math.inf
         except np.linalg.LinAlgError:
             kappa = math.inf
-    size = 1.0 + float(np.abs(xi0).max())
-    tol = (1e-8 + 1e-13 * kappa) * size
-    if model.inverse.closed_form is not None:
-        guess = None
-    else:
-        sign = np.where(np.arange(len(xi0)) % 2 == 0, 1.0, -1.0)
-        guess = xi0 + 1e-6 * (1.0 + np.abs(xi0)) * sign
-    with np.errstate(all="ignore"):
-        back, ok, reason = model.inverse.solve(z0, guess)
-    ok = bool(np.all(ok))
-    gap = float(np.abs(back - xi0).max()) if ok else math.nan
-    if ok and gap <= tol:
+    tol = (1e-8 + 1e-13 * kappa) * (1.0 + float(np.abs(xi0).max()))
+    gap = float(np.abs(back - xi0).max())
+    if gap <= tol:
         return
-    if ok:
-        z_back = model.phi(back)
-        zres = float(np.abs(z_back - z0).max())
-        if guess is None and zres <= 1e-8 * (1.0 + float(np.abs(z0).max())):
-            raise ConfigError(
-                f"{lead}{state} is not on the branch of the closed-form Φ⁻¹ chosen at the operating point: "
-                f"Φ⁻¹(Φ(ξ₀)) = {_fmt(back)} (‖Φ⁻¹(Φ(ξ₀)) − ξ₀‖∞ = {gap:.3g}); set [system] operating_point "
-                "to the initial state (or remove it)"
-            )
-        raise InverseError(
-            f"{lead}before the first step, Φ⁻¹(Φ(ξ₀)) ≠ ξ₀ at the initial state (no chart boundary factor "
-            f"vanishes there): ‖Φ⁻¹(Φ(ξ₀)) − ξ₀‖∞ = {gap:.3g} > {tol:.3g}, "
-            f"‖Φ(Φ⁻¹(Φ(ξ₀))) − Φ(ξ₀)‖∞ = {zres:.3g}",
-            state=xi0,
+    zres = float(np.abs(model.phi(back) - z0).max())
+    if closed and zres <= 1e-8 * (1.0 + float(np.abs(z0).max())):
+        raise ConfigError(
+            f"{lead}{state} is not on the branch of the closed-form Φ⁻¹ chosen at the operating point: "
+            f"Φ⁻¹(Φ(ξ₀)) = {_fmt(back)} (‖Φ⁻¹(Φ(ξ₀)) − ξ₀‖∞ = {gap:.3g}); set [system] operating_point "
+            "to the initial state (or remove it)"
         )
-    _, res = _closest_preimage(model, z0, xi0 if guess is None else guess)
     raise InverseError(
-        f"{lead}before the first step, Φ⁻¹(Φ(ξ₀)) failed at the initial state (no chart boundary factor vanishes "
-        f"there): {np.asarray(model.inverse.reasons(reason, z0, guess)).reshape(-1)[0]}, while a least-squares solve of Φ(ξ) = Φ(ξ₀) from the same "
-        f"start reaches the residual {res:.2e}",
+        f"{lead}before the first step, Φ⁻¹(Φ(ξ₀)) ≠ ξ₀ at the initial state (no chart boundary factor "
+        f"vanishes there): ‖Φ⁻¹(Φ(ξ₀)) − ξ₀‖∞ = {gap:.3g} > {tol:.3g}, "
+        f"‖Φ(Φ⁻¹(Φ(ξ₀))) − Φ(ξ₀)‖∞ = {zres:.3g}",
         state=xi0,
     )
