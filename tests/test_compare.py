@@ -28,9 +28,9 @@ def test_order_fit_of_explicit_euler_on_a_scalar_ode():
 
 
 def test_order_fit_rejects_bad_data():
-    with pytest.raises(ValueError):
+    with pytest.raises(fd.InputError):
         fit_order([0.1], [1e-3])
-    with pytest.raises(ValueError):
+    with pytest.raises(fd.InputError):
         fit_order([0.1, 0.05], [1e-3, 0.0])
 
 

@@ -9,7 +9,7 @@ import sympy as sp
 from hypothesis import given
 from hypothesis import strategies as st
 
-from flatdisc.errors import ConfigError
+from flatdisc.errors import ConfigError, InputError
 from flatdisc.model.expressions import as_expr, parse_expression
 
 x, y = sp.symbols("x y", real=True)
@@ -62,10 +62,9 @@ def test_integer_polynomials_parse_exactly(a, b, k):
     assert sp.expand(e - (a * x**k - sp.Rational(b, 7) * y)) == 0
 
 
-
 def test_as_expr_converts_numbers_exactly_and_refuses_text():
     assert as_expr(x) is x and as_expr(3) == sp.Integer(3) and as_expr(Fraction(1, 3)) == sp.Rational(1, 3)
     assert as_expr(0.25) - sp.Rational(1, 4) == 0  # 0.25 is a binary fraction: the Float is exact
     for bad in ("x", "__import__('os')", True, None):
-        with pytest.raises(TypeError):
+        with pytest.raises(InputError):
             as_expr(bad)

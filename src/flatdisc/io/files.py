@@ -63,7 +63,7 @@ def finite_json(value: Any) -> Any:
     if isinstance(value, (np.floating, float)):
         f = float(value)
         if not math.isfinite(f):
-            raise ValueError("refusing to write a non-finite number")
+            raise OutputError("refusing to write a non-finite number")
         return f
     if isinstance(value, np.integer):
         return int(value)

@@ -11,6 +11,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from ..errors import OutputError
+
 
 def _value(v: Any) -> str:
     if isinstance(v, bool):
@@ -19,7 +21,7 @@ def _value(v: Any) -> str:
         return str(v)
     if isinstance(v, float):
         if not math.isfinite(v):
-            raise ValueError("TOML output of a non-finite number")
+            raise OutputError("TOML output of a non-finite number")
         return repr(v)
     if isinstance(v, str):
         return json.dumps(v, ensure_ascii=False)  # JSON string escapes are valid TOML basic strings
@@ -27,7 +29,7 @@ def _value(v: Any) -> str:
         return "[" + ", ".join(_value(x) for x in v) + "]"
     if isinstance(v, Mapping):
         return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+    raise OutputError(f"cannot write {type(v).__name__} to TOML")
 
 
 def _key(k: str) -> str:

@@ -29,6 +29,8 @@ from sympy.printing.numpy import NumPyPrinter
 from sympy.printing.precedence import PRECEDENCE
 from sympy.printing.pycode import PythonCodePrinter
 
+from ..errors import InputError
+
 MAX_PRODUCT_POWER = 16  # x**k for integer 2 ≤ |k| ≤ this is written as a product
 SCALAR_ERRORS = (ValueError, ZeroDivisionError, OverflowError, TypeError)
 
@@ -209,7 +211,7 @@ class VectorFunction:
 
     def __call__(self, *arrays: np.ndarray) -> np.ndarray:
         if len(arrays) != len(self.arg_sizes):
-            raise TypeError(f"{self.name} takes {len(self.arg_sizes)} array arguments, got {len(arrays)}")
+            raise InputError(f"{self.name} takes {len(self.arg_sizes)} array arguments, got {len(arrays)}")
         if self._scalar is not None and all(
             isinstance(a, np.ndarray) and a.shape == (k,) and a.dtype == np.float64
             for a, k in zip(arrays, self.arg_sizes, strict=True)
@@ -223,7 +225,7 @@ class VectorFunction:
         for a, k in zip(arrays, self.arg_sizes, strict=True):
             a = np.asarray(a, dtype=float)
             if a.shape[-1:] != (k,):
-                raise ValueError(f"{self.name}: argument with last axis {a.shape[-1:]} where {k} was expected")
+                raise InputError(f"{self.name}: argument with last axis {a.shape[-1:]} where {k} was expected")
             batch = np.broadcast_shapes(batch, a.shape[:-1])
             cols.extend(a[..., j] for j in range(k))
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):

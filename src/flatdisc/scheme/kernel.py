@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import sympy as sp
 
+from ..errors import InputError
 from .codegen import Program
 
 if TYPE_CHECKING:
@@ -107,7 +108,7 @@ class StepKernel:
     @staticmethod
     def _columns(a: np.ndarray, k: int, what: str) -> list[np.ndarray]:
         if a.shape[-1:] != (k,):
-            raise ValueError(f"step: {what} with last axis {a.shape[-1:]} where {k} was expected")
+            raise InputError(f"step: {what} with last axis {a.shape[-1:]} where {k} was expected")
         return [a[..., j] for j in range(k)]
 
     def point(self, xi, v) -> np.ndarray | None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import PlantError
+from ..errors import ConfigError, PlantError
 from ..model.system import ContinuousSystem
 from ..scheme.codegen import VectorFunction
 from .plant import BLOW_UP
@@ -27,7 +27,7 @@ class BatchedPlant:
 
     def __init__(self, system: ContinuousSystem, *, substeps: int = 4) -> None:
         if int(substeps) < 1:
-            raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+            raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
         values = system.parameter_values()
         f = [e.subs(values) for e in system.dynamics]
         self.f = VectorFunction([system.states, system.inputs], f, name="plant")

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..chart_exit import ChartExit
 from ..control.controller import TrackingController
+from ..errors import ConfigError
 from ..model.system import ContinuousSystem
 from ..scheme.lifted import DiscreteModel
 from .batched_plant import BatchedPlant
@@ -82,7 +83,7 @@ def plant_for(
     """The sweep's plant: batched RK4 with ``substeps`` steps per interval, or ``solve_ivp``
     per sample (``method``, ``rtol``, ``atol``)."""
     if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator must be one of {INTEGRATORS}, not {integrator!r}")
+        raise ConfigError(f"integrator must be one of {INTEGRATORS}, not {integrator!r}")
     if integrator == "rk4":
         return BatchedPlant(system, substeps=substeps)
     return Plant(system, method=method, rtol=rtol, atol=atol)
@@ -114,8 +115,8 @@ def box_samples(center: Sequence[float], radius: float | Sequence[float], count:
     center = np.asarray(center, dtype=float)
     radius = np.broadcast_to(np.asarray(radius, dtype=float), center.shape)
     if count < 1:
-        raise ValueError(f"the number of samples must be positive, got {count}")
+        raise ConfigError(f"the number of samples must be positive, got {count}")
     if np.any(radius < 0) or not np.isfinite(radius).all():
-        raise ValueError("the box radius must be finite and non-negative")
+        raise ConfigError("the box radius must be finite and non-negative")
     rng = np.random.default_rng(seed)
     return center + radius * rng.uniform(-1.0, 1.0, size=(count, center.size))

@@ -35,7 +35,7 @@ from ..certificate.verify import VerifiedCertificate
 from ..config import Problem
 from ..control.gain import closed_loop_eigenvalues, tracking_gain
 from ..control.reference import continuous_nominal, discrete_reference
-from ..errors import ChartError, ConfigError
+from ..errors import ChartError, ConfigError, InputError
 from ..maps import Alpha, DiscretizationMap, Exact
 from ..model.system import ContinuousSystem
 from ..scheme.lifted import DiscreteModel
@@ -112,7 +112,7 @@ def fit_order(hs: np.ndarray, errs: np.ndarray) -> float:
     """Least-squares slope of log(err) against log(h)."""
     hs, errs = np.asarray(hs, dtype=float), np.asarray(errs, dtype=float)
     if len(hs) < 2 or np.any(errs <= 0) or np.any(hs <= 0):
-        raise ValueError("an order fit needs at least two positive (h, error) pairs")
+        raise InputError("an order fit needs at least two positive (h, error) pairs")
     return float(np.polyfit(np.log(hs), np.log(errs), 1)[0])
 
 

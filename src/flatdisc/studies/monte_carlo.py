@@ -137,7 +137,7 @@ def run_study(
     r = model.n_xi - n
     if initial is None:
         if samples is None:
-            raise ValueError("give initial states or a number of samples")
+            raise ConfigError("give initial states or a number of samples")
         if radius < 0 or not np.isfinite(radius):
             raise ConfigError(f"--radius must be a finite non-negative number, got {radius}")
         x0 = box_samples(sim.initial_state, radius, samples, seed)
