@@ -96,7 +96,7 @@ def test_map_errors_are_input_errors_with_exit_code_2():
 
 
 def test_alpha_out_of_range():
-    with pytest.raises(fd.ConfigError):
+    with pytest.raises(fd.MapError):
         Alpha(1.5)
 
 

@@ -47,6 +47,7 @@ from sympy.polys.fields import sfield
 
 from ..errors import ConfigError, FlatnessError
 from ..io.progress import StderrProgress
+from ..model.expressions import as_expr
 from ..model.system import Certificate, ContinuousSystem
 from .verify import VerifiedCertificate, verify
 from .zero_test import random_point
@@ -415,7 +416,7 @@ def derive(
     verification); :class:`StderrProgress` prints them on stderr.
     """
     m = system.m
-    phi = [sp.sympify(e) for e in flat_outputs]  # safe: SymPy expressions built by the parser
+    phi = [as_expr(e) for e in flat_outputs]
     if len(phi) != m:
         raise ConfigError(f"{system.name}: {len(phi)} flat outputs for {m} inputs; flatness needs exactly m = {m}")
     params = set(system.parameters)

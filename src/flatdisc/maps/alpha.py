@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import MapError
 from .base import DiscretizationMap, scipy_pair
 
 
@@ -23,9 +23,9 @@ class Alpha(DiscretizationMap):
 
     def __init__(self, alpha: float = 0.0) -> None:
         if isinstance(alpha, bool) or not isinstance(alpha, (int, float)):
-            raise ConfigError(f"alpha must be a number in [0, 1], got {alpha!r}")
+            raise MapError(f"alpha must be a number in [0, 1], got {alpha!r}")
         if not 0.0 <= float(alpha) <= 1.0:
-            raise ConfigError(f"alpha must lie in [0, 1], got {alpha}")
+            raise MapError(f"alpha must lie in [0, 1], got {alpha}")
         self.alpha = float(alpha)
 
     def matrices(self, A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
