@@ -45,12 +45,6 @@ class Plant:
                 ok[i], errors[i] = False, exc
         return out, ok, errors
 
-    def rhs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        try:
-            return np.array(self._f(*x, *u), dtype=float)
-        except (ValueError, ZeroDivisionError, OverflowError) as exc:
-            raise PlantError(f"the plant's vector field cannot be evaluated: {exc}", state=x) from None
-
     def advance(self, x: np.ndarray, u: np.ndarray, t0: float, t1: float) -> np.ndarray:
         """x(t1) from x(t0) with u held constant."""
         u = tuple(float(c) for c in u)
