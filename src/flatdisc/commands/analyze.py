@@ -7,6 +7,8 @@ import json
 import time
 from pathlib import Path
 
+from ..analysis.report import analyze_file, format_report
+from ..io.progress import StderrProgress
 from .options import integer
 
 
@@ -64,18 +66,17 @@ def process_seconds(fallback_start: float) -> float:
 
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    from ..analysis.report import analyze_file, format_report
-    from ..io.progress import StderrProgress
 
-    report = analyze_file(
-        args.config,
-        scheme=args.scheme,
-        system=args.system,
-        seed=args.seed,
-        candidate=args.candidate,
-        precision=args.precision,
-        progress=StderrProgress("analyze"),
-    )
+    with StderrProgress("analyze") as say:  # closed: no late line from its timer
+        report = analyze_file(
+            args.config,
+            scheme=args.scheme,
+            system=args.system,
+            seed=args.seed,
+            candidate=args.candidate,
+            precision=args.precision,
+            progress=say,
+        )
     report["seconds"] = round(process_seconds(t0), 4)  # the whole command's, start-up included
     print(json.dumps(report, indent=2, ensure_ascii=False) if args.json else format_report(report))
     return 0

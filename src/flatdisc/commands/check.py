@@ -9,6 +9,10 @@ import time
 from pathlib import Path
 from typing import TextIO
 
+from ..certificate.verify import verify
+from ..config import load
+from ..studies.report import check_report, format_check
+
 
 class StatusLines:
     """Progress lines on stderr for a verification that takes a while: silent for the
@@ -35,10 +39,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..certificate.verify import verify
-    from ..config import load
-    from ..studies.report import check_report, format_check
-
     lines = StatusLines(f"flatdisc check {args.config.name}")
     problem = load(args.config)
     lines("loaded")

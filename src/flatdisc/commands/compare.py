@@ -7,6 +7,15 @@ import sys
 import time
 from pathlib import Path
 
+from ..config import load
+from ..examples_path import bundled_example
+from ..io.files import json_text
+from ..io.progress import Progress, StderrProgress
+from ..studies.compare import compare, total_ticks
+from ..studies.comparison import markdown_table, write_comparison
+from ..studies.experiment import prepare
+from ..studies.verdicts import scheme_verdicts
+from .analyze import process_seconds
 from .options import integer, output_folder
 
 
@@ -27,30 +36,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import sympy as sp
 
-    from ..config import load
-    from ..examples_path import bundled_example
-    from ..io.files import json_text
-    from ..io.progress import Progress, StderrProgress
-    from ..studies.compare import compare, total_ticks
-    from ..studies.comparison import markdown_table, write_comparison
-    from ..studies.experiment import prepare
-    from ..studies.verdicts import scheme_verdicts
-    from .analyze import process_seconds
-
     t0 = time.perf_counter()
     problem = load(args.config if args.config is not None else bundled_example("seed"))
-    say = StderrProgress("compare")
-    say("verifying the certificate and building the models")
-    vc, model, _, _ = prepare(problem, allow_unstable=True)
-    verdicts = scheme_verdicts(problem, vc, progress=say)
-    bar = Progress(total_ticks(args.levels, True), "compare")
-    if bar.enabled:
-        say = StderrProgress("compare", delay=float("inf"))  # the bar is shown instead of lines
-        verdicts = scheme_verdicts(problem, vc, progress=say)
-    try:
-        results = compare(problem, vc, model, levels=args.levels, verdicts=verdicts, progress=bar, say=say)
-    finally:
-        bar.close()
+    with StderrProgress("compare") as lines:  # closed: no late line from its timer
+        lines("verifying the certificate and building the models")
+        vc, model, _, _ = prepare(problem, allow_unstable=True)
+        verdicts = scheme_verdicts(problem, vc, progress=lines)
+        bar = Progress(total_ticks(args.levels, True), "compare")
+        say = StderrProgress("compare", delay=float("inf")) if bar.enabled else lines  # the bar instead of lines
+        if bar.enabled:
+            verdicts = scheme_verdicts(problem, vc, progress=say)
+        try:
+            results = compare(problem, vc, model, levels=args.levels, verdicts=verdicts, progress=bar, say=say)
+        finally:
+            bar.close()
     meta = {
         "h": problem.h,
         "levels": args.levels,

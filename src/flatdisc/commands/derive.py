@@ -6,6 +6,14 @@ import argparse
 import json
 from pathlib import Path
 
+from ..certificate.derive import derive
+from ..certificate.verify import verify
+from ..config import load, read_toml
+from ..errors import ConfigError
+from ..io.files import atomic_write_text
+from ..io.progress import StderrProgress
+from ..io.toml_writer import dumps
+from ..model.expressions import parse_expression
 from .options import output_file
 
 
@@ -22,13 +30,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import sympy as sp
 
-    from ..certificate.derive import derive
-    from ..config import load, read_toml
-    from ..errors import ConfigError
-    from ..io.files import atomic_write_text
-    from ..io.progress import StderrProgress
-    from ..io.toml_writer import dumps
-
     problem = load(args.config)
     system = problem.system
     if problem.derived:
@@ -36,7 +37,6 @@ def run(args: argparse.Namespace) -> int:
         flat = None
     else:
         # a full certificate: derive again from its flat outputs, as a cross-check
-        from ..certificate.verify import verify
 
         flat = verify(system, problem.certificate).flat_outputs
         if any(e.free_symbols & set(problem.certificate.compensator_states) for e in flat):
@@ -44,7 +44,6 @@ def run(args: argparse.Namespace) -> int:
                 f"{problem.source}: its flat outputs depend on compensator states; give flat outputs of x"
             )
         phi_source = [sp.sstr(e) for e in flat]
-    from ..model.expressions import parse_expression
 
     syms = {s.name: s for s in (*system.states, *system.inputs, *system.parameters)}
     phi = [parse_expression(t, syms, where=f"{problem.source}: flat_outputs") for t in phi_source]
@@ -90,8 +89,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _flat_outputs_text(path: Path) -> list[str]:
-    from ..config import read_toml
-
     raw, _ = read_toml(path)
     return list(raw["linearization"]["flat_outputs"])
 

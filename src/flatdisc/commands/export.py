@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..certificate.verify import verify
+from ..config import load
+from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
+from ..errors import ConfigError
 from ..examples_path import bundled_example
+from ..export.c import write_c
+from ..scheme.lifted import discretize
 from .options import output_folder
 
 
@@ -38,9 +44,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..config import load
-    from ..export.c import write_c
-
     config = args.config if args.config is not None else bundled_example("seed")
     problem = load(config)
     model, K = build(problem, inverse=args.inverse, allow_unstable=args.allow_unstable)
@@ -57,10 +60,6 @@ def run(args: argparse.Namespace) -> int:
 def build(problem, *, inverse: str = "auto", allow_unstable: bool = False):
     """(model, K or None) for a problem: verify, discretize on the branch through the
     operating point (or the initial state), and the gain when a [controller] is given."""
-    from ..certificate.verify import verify
-    from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
-    from ..errors import ConfigError
-    from ..scheme.lifted import discretize
 
     vc = verify(problem.system, problem.certificate)
     point = problem.system.operating_point

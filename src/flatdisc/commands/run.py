@@ -10,7 +10,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..errors import TrackingError
 from ..examples_path import bundled_example
+from ..io.files import json_text
+from ..studies.experiment import run_config
 from .options import output_folder
 
 
@@ -25,10 +28,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import TrackingError
-    from ..io.files import json_text
-    from ..studies.experiment import run_config
-
     config = args.config if args.config is not None else bundled_example("seed")
     summ, error = run_config(config, args.out, allow_unstable=args.allow_unstable)
     if args.json:

@@ -7,7 +7,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..config import load
 from ..examples_path import bundled_example
+from ..io.files import json_text
+from ..studies.monte_carlo import read_initial_states, run_study, write_study
 from .options import integer, output_folder, real
 
 MAX_SAMPLES = 1_000_000  # the batched loop holds all samples in memory at once
@@ -55,10 +58,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..config import load
-    from ..io.files import json_text
-    from ..studies.monte_carlo import read_initial_states, run_study, write_study
-
     config = args.config if args.config is not None else bundled_example("seed")
     problem = load(config)
     initial, source = None, None

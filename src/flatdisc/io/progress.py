@@ -4,6 +4,7 @@ long symbolic stages (derive, analyze, compare)."""
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -73,7 +74,7 @@ class StderrProgress:
                 self._write(message)
                 return
             self._pending = message
-            if self._timer is None:
+            if self._timer is None and math.isfinite(self.delay):  # delay = inf: never shown, no timer
                 self._timer = threading.Timer(self.delay - elapsed, self._flush_pending)
                 self._timer.daemon = True
                 self._timer.start()
@@ -84,3 +85,9 @@ class StderrProgress:
             self._pending = None
             if self._timer is not None:
                 self._timer.cancel()
+
+    def __enter__(self) -> StderrProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
