@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import flatdisc as fd
-from flatdisc.cli import bundled_example, main
+from flatdisc.cli import bundled_example
 from flatdisc.control.gain import closed_loop_eigenvalues, tracking_gain
 from flatdisc.control.spec import ControllerSpec
 from flatdisc.maps import Alpha, Exact
@@ -82,34 +82,23 @@ def test_pole_placement_and_lqr_gains(seed_problem, seed_model):
     assert np.allclose(-K, np.linalg.solve(np.eye(2) + B_h.T @ P @ B_h, B_h.T @ P @ A_h), atol=1e-8)
 
 
-def cli(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def write(tmp_path, text):
-    path = tmp_path / "case.toml"
-    path.write_text(text)
-    return path
-
-
-def test_unstable_gain_is_refused(capsys, tmp_path):
+def test_unstable_gain_is_refused(tmp_path, cli, write):
     text = SEED.replace(
         "gain = [[-10, -10, -10, 0, 0], [0, 0, 0, -10, -10]]", "gain = [[1, 0, 0, 0, 0], [0, 0, 0, 1, 0]]"
     )
-    code, _, err = cli(capsys, "run", str(write(tmp_path, text)), "--out", str(tmp_path / "out"))
+    code, _, err = cli("run", str(write(text)), "--out", str(tmp_path / "out"))
     assert code == 3 and "UnstableGainError" in err and "not Schur stable" in err
     assert not (tmp_path / "out").exists()
 
 
-def test_chart_exit_writes_an_incomplete_finite_summary(capsys, tmp_path):
+@pytest.mark.slow
+def test_chart_exit_writes_an_incomplete_finite_summary(tmp_path, cli, write):
     # a Schur-stable gain (spectral radius ≈ 0.976) that still drives the model off the chart
     text = SEED.replace("initial_state = [0.5, 0.2, 0.1, 0.2]", "initial_state = [0.5, 0.2, -0.5, 1.0]").replace(
         "gain = [[-10, -10, -10, 0, 0], [0, 0, 0, -10, -10]]", "gain = [[-20, -20, -20, 0, 0], [0, 0, 0, -20, -20]]"
     )
     out = tmp_path / "out"
-    code, _, err = cli(capsys, "run", str(write(tmp_path, text)), "--out", str(out))
+    code, _, err = cli("run", str(write(text)), "--out", str(out))
     assert code == 3 and "ChartError" in err and "step" in err and "negative discriminant" in err
     summ = json.loads((out / "summary.json").read_text())
     assert summ["complete"] is False and summ["steps_completed"] < summ["steps"]
@@ -122,20 +111,22 @@ def test_chart_exit_writes_an_incomplete_finite_summary(capsys, tmp_path):
     assert (out / "figure.png").stat().st_size > 10_000
 
 
-def test_plant_blow_up_is_reported_as_a_refusal(capsys, tmp_path):
+@pytest.mark.slow
+def test_plant_blow_up_is_reported_as_a_refusal(tmp_path, cli, write):
     text = SEED.replace(
         "gain = [[-10, -10, -10, 0, 0], [0, 0, 0, -10, -10]]",
         "poles = [0.05, 0.1, 0.15, 0.2, 0.25]",
     )
     out = tmp_path / "out"
-    code, _, err = cli(capsys, "run", str(write(tmp_path, text)), "--out", str(out))
+    code, _, err = cli("run", str(write(text)), "--out", str(out))
     assert code == 3 and "PlantError" in err
     assert json.loads((out / "summary.json").read_text())["complete"] is False
 
 
-def test_run_json_and_files(capsys, tmp_path):
+@pytest.mark.slow
+def test_run_json_and_files(tmp_path, cli):
     out = tmp_path / "out"
-    code, stdout, err = cli(capsys, "run", "--out", str(out), "--json")
+    code, stdout, err = cli("run", "--out", str(out), "--json")
     assert code == 0, err
     summ = json.loads(stdout)
     keys = {
@@ -184,17 +175,16 @@ def test_interrupted_write_leaves_no_half_file(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]
 
 
-def test_missing_sections_exit_2(capsys, tmp_path):
+def test_missing_sections_exit_2(tmp_path, cli, write):
     text = SEED.split("[reference]")[0]
-    code, _, err = cli(capsys, "run", str(write(tmp_path, text)), "--out", str(tmp_path / "o"))
+    code, _, err = cli("run", str(write(text)), "--out", str(tmp_path / "o"))
     assert code == 2 and "[reference]" in err
 
 
-def test_horizon_must_be_a_multiple_of_h(capsys, tmp_path):
+def test_horizon_must_be_a_multiple_of_h(tmp_path, cli, write):
     code, _, err = cli(
-        capsys,
         "run",
-        str(write(tmp_path, SEED.replace("horizon = 10.0", "horizon = 10.01"))),
+        str(write(SEED.replace("horizon = 10.0", "horizon = 10.01"))),
         "--out",
         str(tmp_path / "o"),
     )

@@ -14,7 +14,7 @@ import pytest
 
 import flatdisc as fd
 from flatdisc.chart_exit import ChartExit
-from flatdisc.cli import bundled_example, main
+from flatdisc.cli import bundled_example
 from flatdisc.errors import ChartError, ConfigError, InverseError
 from flatdisc.examples_path import bundled_example as example_path
 from flatdisc.simulation.closed_loop import (
@@ -39,18 +39,6 @@ def unicycle_run():
     problem = fd.load(bundled_example("unicycle"))
     vc, model, K, _ = prepare(problem)
     return problem, vc, model, K
-
-
-def cli(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def write(tmp_path, text, name="case.toml"):
-    path = tmp_path / name
-    path.write_text(text)
-    return path
 
 
 # -- the verdict on synthetic error histories ---------------------------------------------
@@ -124,10 +112,11 @@ DIVERGING = UNICYCLE.replace(UNI_POLES, "gain = [[0.1, 0, 0, 0], [0, 0, 0.1, 0]]
 )
 
 
-def test_diverging_run_warns_and_strict_exits_3(capsys, tmp_path):
-    path = write(tmp_path, DIVERGING)
+@pytest.mark.slow
+def test_diverging_run_warns_and_strict_exits_3(tmp_path, cli, write):
+    path = write(DIVERGING)
     out = tmp_path / "out"
-    code, stdout, err = cli(capsys, "run", str(path), "--allow-unstable", "--out", str(out))
+    code, stdout, err = cli("run", str(path), "--allow-unstable", "--out", str(out))
     assert code == 0
     summ = json.loads((out / "summary.json").read_text())
     assert summ["complete"] is True  # "complete" still means: the horizon was reached
@@ -146,13 +135,14 @@ def test_diverging_run_warns_and_strict_exits_3(capsys, tmp_path):
     conv = summ["convergence"]
     assert max(summ["tracking_error_final"]) > 3 * max(conv["tolerance"])
 
-    code, _, err = cli(capsys, "run", str(path), "--allow-unstable", "--strict", "--out", str(tmp_path / "o2"))
+    code, _, err = cli("run", str(path), "--allow-unstable", "--strict", "--out", str(tmp_path / "o2"))
     assert code == 3 and "TrackingError" in err and "diverged" in err
     assert json.loads((tmp_path / "o2" / "summary.json").read_text())["verdict"] == "diverged"
 
 
-def test_converging_run_has_no_warning_and_strict_passes(capsys, tmp_path):
-    code, _, err = cli(capsys, "run", "--strict", "--out", str(tmp_path / "out"))
+@pytest.mark.slow
+def test_converging_run_has_no_warning_and_strict_passes(tmp_path, cli):
+    code, _, err = cli("run", "--strict", "--out", str(tmp_path / "out"))
     assert code == 0 and "warning" not in err
     summ = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summ["verdict"] == "converged"
@@ -180,10 +170,10 @@ def test_every_shipped_example_converges(name):
 # -- §3: checks before the first step ------------------------------------------------------
 
 
-def test_initial_state_on_the_chart_boundary_is_a_config_error(capsys, tmp_path):
+def test_initial_state_on_the_chart_boundary_is_a_config_error(tmp_path, cli, write):
     # the unicycle's chart is speed ≠ 0 (det DΦ = ±speed, and ψ divides by it)
     text = UNICYCLE.replace("initial_compensator = [0.5]", "initial_compensator = [0.0]")
-    code, _, err = cli(capsys, "run", str(write(tmp_path, text)), "--out", str(tmp_path / "o"))
+    code, _, err = cli("run", str(write(text)), "--out", str(tmp_path / "o"))
     assert code == 2 and "ConfigError" in err and "chart boundary speed = 0" in err
     assert not (tmp_path / "o").exists()
 

@@ -173,6 +173,7 @@ def _args(**kw):
     return argparse.Namespace(**base)
 
 
+@pytest.mark.slow
 def test_sweep_command_writes_outputs(tmp_path, capsys):
     states = tmp_path / "x0.csv"
     states.write_text("x1,x2,x3,x4\n" + "\n".join(",".join(map(repr, row.tolist())) for row in STATES) + "\n")
@@ -190,6 +191,7 @@ def test_sweep_command_writes_outputs(tmp_path, capsys):
     assert (out / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_sweep_cli_exit_codes(tmp_path, monkeypatch, capsys):
     assert "sweep" in cli.COMMANDS
     out = tmp_path / "o"
