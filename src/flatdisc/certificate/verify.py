@@ -27,8 +27,9 @@ from sympy.matrices.exceptions import NonInvertibleMatrixError
 
 from ..errors import ConfigError, FlatnessError
 from ..model.system import Certificate, ContinuousSystem
+from .chart_boundary import chart_boundary
 from .linear import FlatStructure, flat_structure
-from .zero_test import Algebraizer, ZeroTest, _plain_rational, random_point, reduce, test_zero, variety_point
+from .zero_test import Algebraizer, ZeroTest, _plain_rational, random_point, test_zero, variety_point
 
 
 @dataclass(frozen=True)
@@ -278,96 +279,6 @@ def _tidy(c: sp.Expr) -> sp.Expr:
     if c.is_number and not c.is_Rational and sp.count_ops(c) < 200:
         c = sp.simplify(sp.radsimp(c))
     return c
-
-
-def _factors(src: sp.Expr) -> list[sp.Expr]:
-    """Irreducible factors of ``src``, or ``src`` itself where SymPy cannot factor it
-    (e.g. powers with rational exponents of non-polynomial bases). A positive rational
-    power b^(p/q) vanishes where b does: its factors are those of b."""
-    if src.is_Pow and src.exp.is_Rational and src.exp > 0 and not src.exp.is_Integer:
-        return _factors(src.base)
-    try:
-        _, factors = sp.factor_list(src)
-        return [fac for fac, _mult in factors]
-    except (sp.PolynomialError, sp.GeneratorsNeeded, TypeError, ValueError, NotImplementedError):
-        return [src]
-
-
-def _circle_sources(e: sp.Expr) -> list[sp.Expr] | None:
-    """The irreducible factors of numerator and denominator of e as polynomials in the
-    variables, sin θ and cos θ, without those that are constant modulo
-    sin² θ + cos² θ = 1 (None where e has other non-rational atoms)."""
-    alg = Algebraizer(keep_constants=True)
-    R = alg(e)
-    if not alg.exact or alg.atoms:
-        return None
-    back = {x: f(theta) for theta, pair in alg.circles.items() for x, f in zip(pair, (sp.sin, sp.cos), strict=True)}
-    out = []
-    for part in sp.fraction(sp.cancel(sp.together(R))):
-        for fac in _factors(part):
-            red = fac
-            for s, c in alg.circles.values():
-                red = sp.rem(sp.expand(red), s**2 + c**2 - 1, s) if red.has(s) else red
-            if not sp.expand(red).is_number:
-                out.append(fac.xreplace(back))
-    return out
-
-
-def _readable(fac: sp.Expr) -> sp.Expr:
-    """A trigonometric factor in its shortest form (cos(θ0 − θ1) rather than its expansion)."""
-    if fac.has(sp.sin, sp.cos) and sp.count_ops(fac) < 60:
-        try:
-            short = sp.trigsimp(fac)
-            if sp.count_ops(short) < sp.count_ops(fac) and not short.has(sp.pi):
-                return short
-        except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
-            pass
-    return fac
-
-
-def _simplified(e: sp.Expr) -> sp.Expr:
-    try:
-        return reduce(e)
-    except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
-        return e
-
-
-def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr, ...]) -> tuple[sp.Expr, ...]:
-    """Factors of det DΦ (numerator and denominator) and of the denominators of ψ, g, F
-    that depend on ξ, each up to sign, without duplicates; det DΦ is factored as a
-    polynomial in sin θ, cos θ without the factors that are constant modulo
-    sin² θ + cos² θ = 1, and a source that cannot be factored is reported unfactored."""
-    xi = (*system.states, *cert.compensator_states)
-    D = sp.Matrix(cert.coordinates).jacobian(xi)
-    det = D.det(method="berkowitz")
-    sources = _circle_sources(det)
-    if sources is None:
-        det = _simplified(det)
-        sources = [sp.numer(det), sp.denom(det)]
-    for e in (*cert.feedback, *cert.compensator_dynamics, *F):
-        sources.append(sp.denom(sp.together(e)))
-    found: list[sp.Expr] = []
-    for src in sources:
-        if src.is_number:
-            continue
-        for fac in _factors(src):
-            if not (fac.free_symbols & set(xi)) or _simplified(fac).is_number:
-                continue  # constant, or a condition on the parameters only
-            fac = _readable(fac)
-            if fac.could_extract_minus_sign():
-                fac = -fac
-            if not any(_same_factor(fac, g) for g in found):
-                found.append(fac)
-    return tuple(found)
-
-
-def _same_factor(f: sp.Expr, g: sp.Expr) -> bool:
-    """f = g identically (modulo sin² + cos² = 1), decided like the certificate identity."""
-    if f.free_symbols != g.free_symbols:
-        return False
-    if sp.expand(f - g) == 0:
-        return True
-    return test_zero(f - g).zero
 
 
 Progress = Callable[[str], None]
