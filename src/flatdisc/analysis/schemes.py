@@ -110,20 +110,6 @@ def rk4_system(
     )
 
 
-def rk4_map(system: DiscreteSystem, field: Sequence[sp.Expr], h: sp.Expr) -> tuple[sp.Expr, ...]:
-    """The composed RK4 map as expressions (large; for display and small systems only)."""
-    q = sp.Matrix(system.states)
-
-    def X(point: sp.Matrix) -> sp.Matrix:
-        return sp.Matrix(field).subs(dict(zip(system.states, point, strict=True)), simultaneous=True)
-
-    k1 = X(q)
-    k2 = X(q + h / 2 * k1)
-    k3 = X(q + h / 2 * k2)
-    k4 = X(q + h * k3)
-    return tuple(q + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
-
-
 def flat_system(
     vc: VerifiedCertificate,
     dmap: DiscretizationMap,
