@@ -12,7 +12,7 @@ import sympy as sp
 
 import flatdisc as fd
 from flatdisc.certificate import zero_test
-from flatdisc.certificate.zero_test import degree_bound, eval_exact
+from flatdisc.certificate.rational_points import degree_bound, eval_exact
 from flatdisc.config import from_dict
 
 

@@ -7,7 +7,8 @@ from __future__ import annotations
 import sympy as sp
 
 from ..model.system import Certificate, ContinuousSystem
-from .zero_test import Algebraizer, reduce, test_zero
+from .algebraize import Algebraizer, reduce
+from .zero_test import test_zero
 
 
 def _factors(src: sp.Expr) -> list[sp.Expr]:

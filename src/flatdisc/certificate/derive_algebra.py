@@ -14,7 +14,7 @@ import sympy as sp
 from sympy.polys.fields import sfield
 
 from ..model.system import ContinuousSystem
-from .zero_test import random_point
+from .rational_points import random_point
 
 
 def _fresh(base: str, taken: set[str], count: int) -> list[sp.Symbol]:

@@ -27,9 +27,11 @@ from sympy.matrices.exceptions import NonInvertibleMatrixError
 
 from ..errors import ConfigError, FlatnessError
 from ..model.system import Certificate, ContinuousSystem
+from .algebraize import Algebraizer
 from .chart_boundary import chart_boundary
 from .linear import FlatStructure, flat_structure
-from .zero_test import Algebraizer, ZeroTest, _plain_rational, random_point, test_zero, variety_point
+from .rational_points import random_point, variety_point
+from .zero_test import ZeroTest, _plain_rational, test_zero
 
 
 @dataclass(frozen=True)

@@ -35,28 +35,20 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
-from fractions import Fraction
+from collections.abc import Mapping
+from dataclasses import dataclass
 
 import mpmath
 import sympy as sp
 
 from ..model.expressions import as_expr
+from .algebraize import Algebraizer
+from .rational_points import RANGE, degree_bound, eval_exact, variety_point
 
 PRECISION = 50  # significant digits of the numeric decision
 PROBES = 6  # real points of the numeric decision
 EXACT_PROBES = 4  # rational points of the Schwartz–Zippel decision
-RANGE = 10**9  # numerators k of the rational coordinates k/DENOMINATOR
-DENOMINATOR = 1000
 SYMBOLIC_LIMIT = 1500  # count_ops above which no symbolic normal form is attempted
-
-_TRIG_REWRITES = {
-    sp.tan: lambda a: sp.sin(a) / sp.cos(a),
-    sp.cot: lambda a: sp.cos(a) / sp.sin(a),
-    sp.sec: lambda a: 1 / sp.cos(a),
-    sp.csc: lambda a: 1 / sp.sin(a),
-}
 
 
 @dataclass(frozen=True)
@@ -80,174 +72,6 @@ class ZeroTest:
             return ""
         coords = ", ".join(f"{s} = {mpmath.nstr(v, 6)}" for s, v in self.point.items())
         return f"{'at ' + coords + ': ' if coords else ''}value ≈ {mpmath.nstr(self.value, 8)}"
-
-
-@dataclass
-class Algebraizer:
-    """Maps expressions to rational functions in variables, circle pairs (s_θ, c_θ) and
-    fresh symbols for non-rational atoms (see the module docstring). One instance keeps
-    the same symbols for the same θ and the same atom across expressions."""
-
-    keep_constants: bool = False  # leave √2, E, … as SymPy numbers instead of fresh symbols
-    circles: dict[sp.Symbol, tuple[sp.Symbol, sp.Symbol]] = field(default_factory=dict)
-    atoms: dict[sp.Expr, sp.Symbol] = field(default_factory=dict)
-    exact: bool = True
-    _cache: dict[sp.Expr, sp.Expr] = field(default_factory=dict)
-
-    def __call__(self, expr: sp.Expr) -> sp.Expr:
-        return self._walk(trig_normal(as_expr(expr)))
-
-    def circle(self, theta: sp.Symbol) -> tuple[sp.Symbol, sp.Symbol]:
-        if theta not in self.circles:
-            self.circles[theta] = (sp.Dummy(f"s_{theta}"), sp.Dummy(f"c_{theta}"))
-        return self.circles[theta]
-
-    def _atom(self, e: sp.Expr) -> sp.Expr:
-        if self.keep_constants and e.is_number:
-            return e
-        if e is not sp.pi:  # pi is transcendental: a free symbol for it loses nothing
-            self.exact = False
-        if e not in self.atoms:
-            self.atoms[e] = sp.Dummy("kappa")
-        return self.atoms[e]
-
-    def _walk(self, e: sp.Expr) -> sp.Expr:
-        hit = self._cache.get(e)
-        if hit is not None:
-            return hit
-        if e.is_Symbol or e.is_Rational:
-            out = e
-        elif e.is_Float:
-            out = sp.Rational(repr(float(e)))
-        elif e.is_Add or e.is_Mul:
-            out = e.func(*(self._walk(a) for a in e.args))
-        elif e.is_Pow and e.exp.is_Integer:
-            out = self._walk(e.base) ** e.exp
-        elif e.is_Pow and e.exp.is_Rational and not e.base.is_number:
-            # b^(p/q) = (b^(1/q))^p: one atom per root, so √b, 1/√b and b^(3/2) stay related
-            out = self._atom(e.base ** sp.Rational(1, e.exp.q)) ** e.exp.p
-        elif isinstance(e, (sp.sin, sp.cos)) and e.args[0].is_Symbol:
-            s, c = self.circle(e.args[0])
-            out = s if isinstance(e, sp.sin) else c
-        else:
-            out = self._atom(e)
-        self._cache[e] = out
-        return out
-
-
-def trig_normal(expr: sp.Expr) -> sp.Expr:
-    """tan, cot, sec, csc as quotients of sin, cos; sin/cos of sums and integer multiples
-    expanded, so that every remaining sin/cos has a single symbol as argument when possible."""
-    e = expr
-    for f, rw in _TRIG_REWRITES.items():
-        if e.has(f):
-            e = e.replace(f, rw)
-    if e.has(sp.sin, sp.cos):
-        e = e.replace(
-            lambda x: isinstance(x, (sp.sin, sp.cos)) and not x.args[0].is_Symbol and not x.args[0].is_number,
-            lambda x: sp.expand_trig(x),
-        )
-    return e
-
-
-def reduce(expr: sp.Expr) -> sp.Expr:
-    """Exact rational normal form, with trigonometric identities applied when present."""
-    out = sp.cancel(sp.together(expr))
-    if out.has(sp.sin, sp.cos, sp.tan):
-        out = sp.cancel(sp.together(sp.trigsimp(out)))
-    return out
-
-
-def random_point(symbols: Iterable[sp.Symbol], rng: random.Random) -> dict[sp.Symbol, sp.Expr]:
-    """A random rational point, positive for positive symbols, in (−1, 1) otherwise,
-    kept away from 0 so that typical chart boundaries are avoided."""
-    point = {}
-    for s in symbols:
-        value = sp.Rational(rng.randint(150, 900), 1000)
-        if not s.is_positive and rng.random() < 0.5:
-            value = -value
-        point[s] = value
-    return point
-
-
-# ---------------------------------------------------------------- exact evaluation
-
-
-def degree_bound(expr: sp.Expr, weights: Mapping[sp.Symbol, int]) -> tuple[int, int]:
-    """(deg numerator, deg denominator) bounds of a rational expression tree, a symbol of
-    weight w counting as a polynomial of degree w (2 for s, c in the parameter t)."""
-    cache: dict[sp.Expr, tuple[int, int]] = {}
-
-    def walk(e: sp.Expr) -> tuple[int, int]:
-        if e in cache:
-            return cache[e]
-        if e.is_Symbol:
-            w = weights.get(e, 1)
-            out = (w, w if e in weights else 0)  # s = 2t/(1+t²): numerator and denominator of degree 2
-        elif e.is_Rational:
-            out = (0, 0)
-        elif e.is_Add:
-            parts = [walk(a) for a in e.args]
-            den = sum(d for _, d in parts)
-            out = (max(n + den - d for n, d in parts), den)
-        elif e.is_Mul:
-            parts = [walk(a) for a in e.args]
-            out = (sum(n for n, _ in parts), sum(d for _, d in parts))
-        elif e.is_Pow:
-            n, d = walk(e.base)
-            k = int(e.exp)
-            out = (k * n, k * d) if k >= 0 else (-k * d, -k * n)
-        else:  # pragma: no cover - algebraized trees hold nothing else
-            raise TypeError(type(e))
-        cache[e] = out
-        return out
-
-    return walk(expr)
-
-
-def eval_exact(expr: sp.Expr, point: Mapping[sp.Symbol, Fraction]) -> Fraction:
-    """R(point) in exact rational arithmetic; ZeroDivisionError on a pole."""
-    cache: dict[sp.Expr, Fraction] = {}
-
-    def walk(e: sp.Expr) -> Fraction:
-        hit = cache.get(e)
-        if hit is not None:
-            return hit
-        if e.is_Symbol:
-            out = point[e]
-        elif e.is_Rational:
-            out = Fraction(int(e.p), int(e.q))
-        elif e.is_Add:
-            out = sum((walk(a) for a in e.args), Fraction(0))
-        elif e.is_Mul:
-            out = Fraction(1)
-            for a in e.args:
-                out *= walk(a)
-        elif e.is_Pow:
-            out = walk(e.base) ** int(e.exp)
-        else:  # pragma: no cover
-            raise TypeError(type(e))
-        cache[e] = out
-        return out
-
-    return walk(expr)
-
-
-def variety_point(symbols: Iterable[sp.Symbol], alg: Algebraizer, rng: random.Random) -> dict[sp.Symbol, Fraction]:
-    """A uniformly drawn point of S^k on the variables and of the circles' rational
-    parametrization (see the module docstring)."""
-    point: dict[sp.Symbol, Fraction] = {}
-    circle_syms = {x for pair in alg.circles.values() for x in pair}
-    for s in symbols:
-        if s in circle_syms:
-            continue
-        k = rng.randint(1, RANGE) if s.is_positive else rng.randint(-RANGE, RANGE)
-        point[s] = Fraction(k, DENOMINATOR)
-    for s, c in alg.circles.values():
-        t = Fraction(rng.randint(-RANGE, RANGE), DENOMINATOR)
-        point[s] = 2 * t / (1 + t * t)
-        point[c] = (1 - t * t) / (1 + t * t)
-    return point
 
 
 def _symbolic_zero(R: sp.Expr, alg: Algebraizer) -> bool:
