@@ -191,6 +191,32 @@ class _Algebra:
         order = [x for p in self.pairs.values() for x in p]
         return [x for x in order if x in syms] + sorted(syms - set(order), key=str)
 
+    def field_of(self, exprs: Sequence[sp.Expr], extra: Sequence[sp.Symbol] = (), forbid: frozenset = frozenset()):
+        """(field K, elements, generators, masks): exprs in SymPy's sparse rational function
+        field over QQ, each non-rational atom (a function, a non-integer power) masked by a
+        Dummy generator, the generators in the order of :meth:`_gens` (with ``extra`` and both
+        members of every pair touched); None where an atom depends on a symbol of ``forbid``
+        or a coefficient is not rational."""
+        masks: dict[sp.Expr, sp.Dummy] = {}
+        for e in exprs:
+            for a in e.atoms(sp.Function, sp.Pow):
+                if isinstance(a, sp.Pow) and a.exp.is_Integer:
+                    continue
+                if a.free_symbols & forbid:
+                    return None
+                masks.setdefault(a, sp.Dummy("a"))
+        exprs = [e.xreplace(masks) for e in exprs]
+        syms = set().union(*(e.free_symbols for e in exprs)) | set(extra)
+        syms |= {x for p in self.pairs.values() if set(p) & syms for x in p}
+        gens = self._gens(syms)
+        try:
+            K, elems = sfield(exprs, *gens)
+        except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
+            return None
+        if K.domain not in (sp.QQ, sp.ZZ):
+            return None
+        return K, elems, gens, masks
+
     def _reduce_field(self, expr: sp.Expr) -> sp.Expr | None:
         """reduce() in SymPy's sparse rational function field over QQ (much faster than on
         expression trees); None when expr is not a rational function over QQ."""
@@ -252,24 +278,10 @@ class _Algebra:
         if not need <= states:
             return None
         exprs = [expr] + [field[x] for x in sorted(need, key=str)]
-        masks: dict[sp.Expr, sp.Dummy] = {}
-        for e in exprs:
-            for a in e.atoms(sp.Function, sp.Pow):
-                if isinstance(a, sp.Pow) and a.exp.is_Integer:
-                    continue
-                if a.free_symbols & (states | set(pairsyms)):
-                    return None
-                masks.setdefault(a, sp.Dummy("a"))
-        exprs = [e.xreplace(masks) for e in exprs]
-        syms = set().union(*(e.free_symbols for e in exprs))
-        syms |= {x for t, p in self.pairs.items() if set(p) & syms for x in p}
-        gens = self._gens(syms)
-        try:
-            K, elems = sfield(exprs, *gens)
-        except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
+        got = self.field_of(exprs, forbid=frozenset(states | set(pairsyms)))
+        if got is None:
             return None
-        if K.domain not in (sp.QQ, sp.ZZ):
-            return None
+        K, elems, gens, masks = got
         index = {g: K.gens[i] for i, g in enumerate(gens)}
         e = elems[0]
         rate = dict(zip(sorted(need, key=str), elems[1:], strict=True))

@@ -6,11 +6,9 @@ from __future__ import annotations
 
 import itertools
 import random
-from collections.abc import Sequence
 
 import numpy as np
 import sympy as sp
-from sympy.polys.fields import sfield
 
 from ..errors import FlatnessError
 from .derive_algebra import _INVERSES, _Algebra
@@ -155,26 +153,6 @@ def _solve(alg: _Algebra, ds, D: sp.Matrix, w, v, name: str) -> dict[sp.Symbol, 
     return out
 
 
-def _field_of(alg: _Algebra, exprs: Sequence[sp.Expr], extra: Sequence[sp.Symbol] = ()):
-    """(field, elements, generators, masks) with non-rational atoms masked as generators, or None."""
-    masks: dict[sp.Expr, sp.Dummy] = {}
-    for e in exprs:
-        for a in e.atoms(sp.Function, sp.Pow):
-            if not (isinstance(a, sp.Pow) and a.exp.is_Integer):
-                masks.setdefault(a, sp.Dummy("a"))
-    exprs = [e.xreplace(masks) for e in exprs]
-    syms = set().union(*(e.free_symbols for e in exprs)) | set(extra)
-    syms |= {x for s_, c_ in alg.pairs.values() if s_ in syms or c_ in syms for x in (s_, c_)}
-    gens = alg._gens(syms)
-    try:
-        K, elems = sfield(exprs, *gens)
-    except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
-        return None
-    if K.domain not in (sp.QQ, sp.ZZ):
-        return None
-    return K, elems, gens, masks
-
-
 def _nf(alg: _Algebra, f, gens: list[sp.Symbol]):
     """f with numerator and denominator reduced modulo S² + C² − 1 (a field element)."""
     R = f.numer.ring
@@ -204,7 +182,7 @@ def _solve_field(alg: _Algebra, dvec: sp.Matrix, unknowns: list, v) -> list[sp.E
     """d(ξ, U) = v, d affine in the unknowns U, by Cramer's rule in the sparse rational field."""
     if len(unknowns) > 4:
         return None
-    got = _field_of(alg, list(dvec), [*unknowns, *v])
+    got = alg.field_of(list(dvec), [*unknowns, *v])
     if got is None:
         return None
     K, elems, gens, masks = got
@@ -212,7 +190,6 @@ def _solve_field(alg: _Algebra, dvec: sp.Matrix, unknowns: list, v) -> list[sp.E
         return None
     idx = {g: K.gens[i] for i, g in enumerate(gens)}
     U = [idx[u] for u in unknowns]
-    n = len(unknowns)
     M = [[_nf(alg, d.diff(u), gens) for u in U] for d in elems]
     if any(Mij.diff(u) for row in M for Mij in row for u in U):
         raise FlatnessError("the highest derivatives of the flat outputs are not affine in the inputs solved for")
@@ -220,15 +197,7 @@ def _solve_field(alg: _Algebra, dvec: sp.Matrix, unknowns: list, v) -> list[sp.E
         _nf(alg, idx[vi] - (d - sum((Mij * u for Mij, u in zip(row, U, strict=True)), K.zero)), gens)
         for vi, d, row in zip(v, elems, M, strict=True)
     ]
-    det = _det(alg, M, gens)
-    if not det.numer:
-        raise FlatnessError("the decoupling matrix is singular")
-    back = {d: a for a, d in masks.items()}
-    out = []
-    for j in range(n):
-        Mj = [row[:j] + [r] + row[j + 1 :] for row, r in zip(M, rhs, strict=True)]
-        out.append(alg._normal(_det(alg, Mj, gens) / det, gens).xreplace(back))
-    return out
+    return _cramer(alg, M, rhs, gens, masks)
 
 
 def _linsolve(alg: _Algebra, M: sp.Matrix, rhs: sp.Matrix) -> list[sp.Expr]:
@@ -253,19 +222,26 @@ def _linsolve_field(alg: _Algebra, M: sp.Matrix, rhs: sp.Matrix) -> list[sp.Expr
     n = M.rows
     if n > 4:
         return None
-    got = _field_of(alg, [*M, *rhs])
+    got = alg.field_of([*M, *rhs])
     if got is None:
         return None
     K, elems, gens, masks = got
     elems = [_nf(alg, e, gens) for e in elems]
     A = [elems[i * n : (i + 1) * n] for i in range(n)]
     b = elems[n * n :]
+    return _cramer(alg, A, b, gens, masks)
+
+
+def _cramer(alg: _Algebra, A: list[list], b: list, gens: list[sp.Symbol], masks) -> list[sp.Expr]:
+    """x = A⁻¹b for a square A over the field, by Cramer's rule x_j = det A_j / det A (A_j: A
+    with column j replaced by b), normalised, the masked atoms put back; FlatnessError where
+    det A ≡ 0."""
     det = _det(alg, A, gens)
     if not det.numer:
         raise FlatnessError("the decoupling matrix is singular")
     back = {d: a for a, d in masks.items()}
     out = []
-    for j in range(n):
+    for j in range(len(b)):
         Aj = [row[:j] + [r] + row[j + 1 :] for row, r in zip(A, b, strict=True)]
         out.append(alg._normal(_det(alg, Aj, gens) / det, gens).xreplace(back))
     return out
