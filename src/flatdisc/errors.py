@@ -7,7 +7,7 @@ Every error a user can cause derives from :class:`FlatdiscError`. The command li
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING, Any, Self
 
 if TYPE_CHECKING:
     from .chart_exit import ChartExit
@@ -82,7 +82,11 @@ class LocatedError(RefusalError):
 
     def located(self, *, step: int, time: float) -> Self:
         """A copy of this error with the step and time of the simulation filled in."""
-        return type(self)(self.reason, step=step, time=time, state=self.state)
+        return type(self)(self.reason, step=step, time=time, **self._kept())
+
+    def _kept(self) -> dict[str, Any]:
+        """The constructor's keywords that :meth:`located` carries over unchanged."""
+        return {"state": self.state}
 
 
 class ChartError(LocatedError):
@@ -96,21 +100,13 @@ class ChartError(LocatedError):
 
     prefix = "left the chart"
 
-    def __init__(
-        self,
-        reason: str,
-        *,
-        step: int | None = None,
-        time: float | None = None,
-        state: object | None = None,
-        code: ChartExit | None = None,
-    ) -> None:
+    def __init__(self, reason: str, *, code: ChartExit | None = None, **where: Any) -> None:
+        """``where``: the location keywords of :class:`LocatedError` (step, time, state)."""
         self.code = code
-        super().__init__(reason, step=step, time=time, state=state)
+        super().__init__(reason, **where)
 
-    def located(self, *, step: int, time: float) -> Self:
-        """A copy of this error with the step and time of the simulation filled in."""
-        return type(self)(self.reason, step=step, time=time, state=self.state, code=self.code)
+    def _kept(self) -> dict[str, Any]:
+        return {**super()._kept(), "code": self.code}
 
 
 class InverseError(ChartError):
