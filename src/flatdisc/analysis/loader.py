@@ -23,7 +23,7 @@ from typing import Any
 
 import sympy as sp
 
-from ..config.reader import _declare, _Reader, read_header, read_toml
+from ..config.reader import Reader, declare_states_inputs, read_header, read_toml
 from ..errors import ConfigError
 from ..model.system import ContinuousSystem
 from .discrete import DiscreteSystem
@@ -51,15 +51,12 @@ def load_discrete(path: str | Path) -> DiscreteProblem:
 
 def discrete_from_dict(data: Mapping[str, Any], *, source: str = "config") -> DiscreteProblem:
     """Build a :class:`DiscreteProblem` from parsed TOML data."""
-    root = _Reader(source, data)
+    root = Reader(source, data)
     taken: dict[str, sp.Symbol] = {}
     name, params, _ = read_header(root, taken, step_symbol=False)
     tab = root.table("discrete_system")
     assert tab is not None
-    x = _declare(tab, "states", tab.str_list("states"), taken)
-    u = _declare(tab, "inputs", tab.str_list("inputs"), taken)
-    if not x or not u:
-        raise ConfigError(f"{source}: [discrete_system] needs at least one state and one input")
+    x, u = declare_states_inputs(tab, taken)
     syms = {s.name: s for s in (*x, *u, *params)}
     f = tab.exprs("map", syms, length=len(x))
     op = tab.numbers("operating_point", default=None)
@@ -89,15 +86,12 @@ class OriginalProblem:
 def original_from_dict(data: Mapping[str, Any], *, source: str = "config") -> OriginalProblem:
     """Read [parameters], [system] and the step h of [discretization] (h = "symbolic" in
     [parameters] keeps it symbolic); [linearization] and the experiment sections are not read."""
-    root = _Reader(source, data)
+    root = Reader(source, data)
     taken: dict[str, sp.Symbol] = {}
     name, params, h_symbol = read_header(root, taken)
     sys_t = root.table("system")
     assert sys_t is not None
-    x = _declare(sys_t, "states", sys_t.str_list("states"), taken)
-    u = _declare(sys_t, "inputs", sys_t.str_list("inputs"), taken)
-    if not x or not u:
-        raise ConfigError(f"{source}: [system] needs at least one state and one input")
+    x, u = declare_states_inputs(sys_t, taken)
     f = sys_t.exprs("dynamics", {s.name: s for s in (*x, *u, *params)}, length=len(x))
     op = sys_t.numbers("operating_point", default=None)
     if op is not None and len(op) < len(x):

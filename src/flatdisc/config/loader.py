@@ -22,7 +22,7 @@ from ..maps import Alpha, Custom, DiscretizationMap, Exact
 from ..model.expressions import parse_expression
 from ..model.system import Certificate, ContinuousSystem
 from .problem import Problem, SimulationSpec
-from .reader import _declare, _Reader, read_header, read_toml
+from .reader import Reader, declare, declare_states_inputs, read_header, read_toml
 
 
 def load(path: str | Path) -> Problem:
@@ -33,7 +33,7 @@ def load(path: str | Path) -> Problem:
 
 def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
     """Build a :class:`Problem` from parsed TOML data."""
-    root = _Reader(source, data)
+    root = Reader(source, data)
     root.only(
         "name", "parameters", "system", "linearization", "discretization", "reference", "controller", "simulation"
     )
@@ -42,10 +42,7 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
 
     sys_t = root.table("system")
     sys_t.only("states", "inputs", "dynamics", "operating_point", "state_units", "input_units")
-    x = _declare(sys_t, "states", sys_t.str_list("states"), taken)
-    u = _declare(sys_t, "inputs", sys_t.str_list("inputs"), taken)
-    if not x or not u:
-        raise ConfigError(f"{source}: [system] needs at least one state and one input")
+    x, u = declare_states_inputs(sys_t, taken)
     f = sys_t.exprs("dynamics", {s.name: s for s in (*x, *u, *params)}, length=len(x))
 
     lin = root.table("linearization")
@@ -58,8 +55,8 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
             f"{lin.where('flat_outputs')}: give either a full certificate (coordinates, feedback, ...) or "
             "flat_outputs alone (the certificate is then derived)"
         )
-    y = _declare(lin, "compensator_states", lin.str_list("compensator_states", required=False), taken)
-    v = _declare(lin, "new_inputs", lin.str_list("new_inputs", length=len(u)), taken)
+    y = declare(lin, "compensator_states", lin.str_list("compensator_states", required=False), taken)
+    v = declare(lin, "new_inputs", lin.str_list("new_inputs", length=len(u)), taken)
     xi_syms = {s.name: s for s in (*x, *y, *params)}
     fb_syms = {**xi_syms, **{s.name: s for s in v}}
     g = lin.exprs("compensator_dynamics", fb_syms, length=len(y), required=bool(y)) or ()
@@ -84,7 +81,7 @@ def _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, so
     cert = derivation.certificate.certificate
     names = lin.str_list("new_inputs", required=False, length=len(u))
     if names:
-        new_v = _declare(lin, "new_inputs", names, dict(taken))
+        new_v = declare(lin, "new_inputs", names, dict(taken))
         rename = dict(zip(cert.new_inputs, new_v, strict=True))
         cert = Certificate(
             cert.compensator_states,
@@ -106,7 +103,7 @@ def _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, so
     return dataclasses.replace(problem, derived=True)
 
 
-def _check_sizes(root: _Reader, n: int, m: int, r: int, note: str = "") -> None:
+def _check_sizes(root: Reader, n: int, m: int, r: int, note: str = "") -> None:
     """Every size that depends on n, m and the compensator dimension r, checked at once: one
     ConfigError listing all mismatches (operating point, gain, poles, LQR weights, initial values)."""
     data = root.data
@@ -140,7 +137,7 @@ def _check_sizes(root: _Reader, n: int, m: int, r: int, note: str = "") -> None:
         raise ConfigError(f"{root.source}: {len(bad)} size mismatch(es){note}: " + "; ".join(bad))
 
 
-def _fill_derived(root: _Reader, cert: Certificate, chains, x, params, op):
+def _fill_derived(root: Reader, cert: Certificate, chains, x, params, op):
     """For a derived certificate: the missing [simulation] initial_compensator (y₀ with Φ(x₀, y₀)
     closest to the reference's flag at t = 0, least squares) and the missing operating point
     (x₀, y₀). Returns the reader over the completed data and the operating point."""
@@ -157,10 +154,10 @@ def _fill_derived(root: _Reader, cert: Certificate, chains, x, params, op):
     data["simulation"] = {**sim, "initial_compensator": list(y0)}
     if op is None:
         op = tuple(float(v) for v in (*sim["initial_state"], *y0))
-    return _Reader(root.source, data, root.section), op
+    return Reader(root.source, data, root.section), op
 
 
-def _fit_compensator(root: _Reader, cert: Certificate, chains, x0, x, params) -> list[float]:
+def _fit_compensator(root: Reader, cert: Certificate, chains, x0, x, params) -> list[float]:
     """y₀ minimising ‖Φ(x₀, y₀) − (reference flag at t = 0)‖ (zeros without a usable reference)."""
     import numpy as np
     from scipy.optimize import least_squares
@@ -173,7 +170,7 @@ def _fit_compensator(root: _Reader, cert: Certificate, chains, x0, x, params) ->
         if len(x0) != len(x) or not all(isinstance(v, (int, float)) for v in x0):
             return [0.0] * r
         t = sp.Symbol("t", real=True)
-        exprs = _Reader(root.source, ref, "reference").exprs("flat_outputs", {"t": t, **{p.name: p for p in params}})
+        exprs = Reader(root.source, ref, "reference").exprs("flat_outputs", {"t": t, **{p.name: p for p in params}})
         if exprs is None or len(exprs) != len(chains):
             return [0.0] * r
         values = {**params, **dict(zip(x, (float(v) for v in x0), strict=True))}
@@ -246,7 +243,7 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
     return Problem(name, source, system, cert, dmap, h, reference, t, controller, simulation, state_units, input_units)
 
 
-def _map(disc: _Reader, n: int) -> DiscretizationMap:
+def _map(disc: Reader, n: int) -> DiscretizationMap:
     kind = disc.get("map", "alpha")
     if kind == "alpha":
         alpha = disc.number("alpha", 0.0)
@@ -285,7 +282,7 @@ def _map(disc: _Reader, n: int) -> DiscretizationMap:
     raise ConfigError(f"{disc.where('map')}: unknown map {kind!r} (use 'alpha', 'exact' or 'custom')")
 
 
-def _controller(tab: _Reader | None, m: int, n: int) -> ControllerSpec | None:
+def _controller(tab: Reader | None, m: int, n: int) -> ControllerSpec | None:
     if tab is None:
         return None
     tab.only("gain", "poles", "lqr")
@@ -312,7 +309,7 @@ def _controller(tab: _Reader | None, m: int, n: int) -> ControllerSpec | None:
     return ControllerSpec(lqr=(lqr.matrix("Q", shape=(n, n)), lqr.matrix("R", shape=(m, m))))
 
 
-def _simulation(tab: _Reader | None, n: int, r: int) -> SimulationSpec | None:
+def _simulation(tab: Reader | None, n: int, r: int) -> SimulationSpec | None:
     if tab is None:
         return None
     tab.only("horizon", "initial_state", "initial_compensator", "reset_every", "plant")

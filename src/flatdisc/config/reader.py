@@ -1,5 +1,5 @@
 """Reading TOML config and data files: bounded, UTF-8, located ConfigErrors; typed
-access to tables (:class:`_Reader`), symbol declarations and the ``name``/``[parameters]``
+access to tables (:class:`Reader`), symbol declarations and the ``name``/``[parameters]``
 header shared by continuous configs and ``[discrete_system]`` files."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from ..errors import ConfigError
 from ..model.expressions import RESERVED, parse_expression
 
 
-class _Reader:
+class Reader:
     """Typed access to a TOML table with located error messages."""
 
     def __init__(self, source: str, data: Mapping[str, Any], section: str = "") -> None:
@@ -28,7 +28,7 @@ class _Reader:
         idx = f"[{index}]" if index is not None else ""
         return f"{self.source}: {sec}{key}{idx}"
 
-    def table(self, key: str, *, required: bool = True) -> _Reader | None:
+    def table(self, key: str, *, required: bool = True) -> Reader | None:
         value = self.data.get(key)
         if value is None:
             if required:
@@ -37,7 +37,7 @@ class _Reader:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{self.where(key)}: expected a table")
         name = f"{self.section}.{key}" if self.section else key
-        return _Reader(self.source, value, name)
+        return Reader(self.source, value, name)
 
     def only(self, *allowed: str) -> None:
         """A ConfigError for a key this table does not define (a typo would be ignored)."""
@@ -114,8 +114,8 @@ class _Reader:
         return tuple(tuple(float(x) for x in r) for r in value)
 
 
-def _declare(
-    reader: _Reader, key: str, names: list[str], taken: dict[str, sp.Symbol], **assumptions
+def declare(
+    reader: Reader, key: str, names: list[str], taken: dict[str, sp.Symbol], **assumptions
 ) -> tuple[sp.Symbol, ...]:
     out = []
     for i, name in enumerate(names):
@@ -131,6 +131,18 @@ def _declare(
         taken[name] = sym
         out.append(sym)
     return tuple(out)
+
+
+def declare_states_inputs(
+    tab: Reader, taken: dict[str, sp.Symbol]
+) -> tuple[tuple[sp.Symbol, ...], tuple[sp.Symbol, ...]]:
+    """The ``states`` and ``inputs`` of a system table declared as real symbols; a
+    ConfigError unless there is at least one of each."""
+    x = declare(tab, "states", tab.str_list("states"), taken)
+    u = declare(tab, "inputs", tab.str_list("inputs"), taken)
+    if not x or not u:
+        raise ConfigError(f"{tab.source}: [{tab.section}] needs at least one state and one input")
+    return x, u
 
 
 def read_toml(path: str | Path) -> tuple[dict[str, Any], str]:
@@ -177,7 +189,7 @@ def tomllib_loads(text: str, source: str) -> dict[str, Any]:
 
 
 def read_header(
-    root: _Reader, taken: dict[str, sp.Symbol], *, step_symbol: bool = True
+    root: Reader, taken: dict[str, sp.Symbol], *, step_symbol: bool = True
 ) -> tuple[str, dict[sp.Symbol, float | None], sp.Symbol | None]:
     """``name`` and ``[parameters]``: (name, parameters, the step symbol if h = "symbolic").
 
@@ -201,10 +213,10 @@ def read_header(
             h_symbol = sp.Symbol("h", positive=True)
             taken["h"] = h_symbol
         elif value == "symbolic":
-            (sym,) = _declare(ptab, pname, [pname], taken, positive=True)
+            (sym,) = declare(ptab, pname, [pname], taken, positive=True)
             params[sym] = None
         else:
             val = ptab.number(pname)
-            (sym,) = _declare(ptab, pname, [pname], taken, real=True)
+            (sym,) = declare(ptab, pname, [pname], taken, real=True)
             params[sym] = val
     return name, params, h_symbol
