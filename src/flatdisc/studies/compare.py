@@ -39,8 +39,9 @@ from ..errors import ChartError, ConfigError, InputError
 from ..maps import Alpha, DiscretizationMap, Exact
 from ..model.system import ContinuousSystem
 from ..scheme.lifted import DiscreteModel
-from ..simulation.closed_loop import ClosedLoopResult, simulate
+from ..simulation.closed_loop import ClosedLoopResult
 from ..simulation.plant import Plant
+from .experiment import problem_plant, simulate_problem
 
 SCHEMES: tuple[tuple[str, DiscretizationMap | None, int], ...] = (
     ("flat-alpha-0", Alpha(0.0), 1),
@@ -209,7 +210,7 @@ def tracking(
     """The closed loop with each scheme as the controller's model."""
     sim = problem.simulation
     steps = int(round(sim.horizon / problem.h))
-    plant = Plant(problem.system, method=sim.method, rtol=sim.rtol, atol=sim.atol)
+    plant = problem_plant(problem)
     for name, dmap, _ in SCHEMES:
         if say is not None:
             say(f"closed loop with {name} as the controller's model")
@@ -219,15 +220,7 @@ def tracking(
         K = tracking_gain(problem.controller, lin.A_h, lin.B_h)
         res.spectral_radius = float(np.abs(closed_loop_eigenvalues(lin.A_h, lin.B_h, K)).max())
         ref = discrete_reference(lin, vc.structure, problem.reference, problem.time, steps)
-        out = simulate(
-            model,
-            plant,
-            ref,
-            K,
-            np.array(sim.initial_state),
-            np.array(sim.initial_compensator),
-            reset_every=sim.reset_every,
-        )
+        out = simulate_problem(problem, model, plant, ref, K)
         err = np.abs(out.flat_plant - out.flat_ref)
         res.tracking = out
         res.tracking_complete = out.complete

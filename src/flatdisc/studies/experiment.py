@@ -5,6 +5,7 @@ choose the gain, build the discrete references, run the sampled-data loop, and w
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -68,6 +69,36 @@ def prepare(
     return vc, model, K, eigs
 
 
+def problem_plant(problem: Problem) -> Plant:
+    """The plant x' = f(x, u) of ``problem`` integrated as its [simulation] says (method, rtol, atol)."""
+    sim = problem.simulation
+    return Plant(problem.system, method=sim.method, rtol=sim.rtol, atol=sim.atol)
+
+
+def simulate_problem(
+    problem: Problem,
+    model: DiscreteModel,
+    plant: Plant,
+    ref: DiscreteReference,
+    K: np.ndarray,
+    *,
+    progress: Callable[[int], None] | None = None,
+) -> ClosedLoopResult:
+    """The closed loop v = v* + K(z − z*) of :func:`simulate` from the initial plant and
+    compensator state of ``problem``'s [simulation], reset as it says."""
+    sim = problem.simulation
+    return simulate(
+        model,
+        plant,
+        ref,
+        K,
+        np.array(sim.initial_state),
+        np.array(sim.initial_compensator),
+        reset_every=sim.reset_every,
+        progress=progress,
+    )
+
+
 def run_experiment(problem: Problem, *, allow_unstable: bool = False, progress: bool = True) -> Experiment:
     """Run the closed loop described by ``problem``."""
     timings: dict[str, float] = {}
@@ -85,19 +116,10 @@ def run_experiment(problem: Problem, *, allow_unstable: bool = False, progress: 
     with np.errstate(all="ignore"):
         v0 = ref.v[0] + K @ (model.phi(xi0) - ref.z[0]) if len(ref.v) else np.zeros(model.n_v)
     check_initial_state(model, xi0, v0, where=f"{problem.source}: [simulation]")
-    plant = Plant(problem.system, method=sim.method, rtol=sim.rtol, atol=sim.atol)
+    plant = problem_plant(problem)
     bar = Progress(steps, "closed loop") if progress else None
     try:
-        result = simulate(
-            model,
-            plant,
-            ref,
-            K,
-            np.array(sim.initial_state),
-            np.array(sim.initial_compensator),
-            reset_every=sim.reset_every,
-            progress=bar,
-        )
+        result = simulate_problem(problem, model, plant, ref, K, progress=bar)
     finally:
         if bar is not None:
             bar.close()
