@@ -48,7 +48,7 @@ import numpy as np
 import sympy as sp
 
 from ..chart_exit import ChartExit
-from ..io.files import atomic_write_text
+from ..io.files import write_files
 from ..scheme import tolerances as tol
 from ..scheme.lifted import DiscreteModel, _linear_text
 from .c_printer import Body, array_syms, comment, matrix_literal, template
@@ -362,9 +362,4 @@ def newton_source(phi: Sequence[sp.Expr], jacobian: Sequence[sp.Expr], xi_syms: 
 def write_c(model: DiscreteModel, out_dir: Path, *, K: np.ndarray | None = None, title: str = "") -> list[Path]:
     """Write flatdisc_model.h and flatdisc_model.c into ``out_dir`` (atomically); return their paths."""
     files = c_sources(model, K=K, title=title)
-    out = []
-    for name in C_FILES:
-        path = Path(out_dir) / name
-        atomic_write_text(path, files[name])
-        out.append(path)
-    return out
+    return write_files(out_dir, {name: files[name] for name in C_FILES})

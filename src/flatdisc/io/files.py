@@ -9,7 +9,7 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +49,17 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_files(out_dir: Path, files: Mapping[str, str | bytes]) -> list[Path]:
+    """Write already rendered output files into ``out_dir``, each atomically, in the order
+    given (text as UTF-8); their paths."""
+    out = []
+    for name, content in files.items():
+        path = Path(out_dir) / name
+        atomic_write_bytes(path, content.encode("utf-8") if isinstance(content, str) else content)
+        out.append(path)
+    return out
 
 
 def finite_json(value: Any) -> Any:

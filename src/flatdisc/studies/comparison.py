@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from ..figures.comparison import convergence_png, tracking_png
-from ..io.files import atomic_write_bytes, atomic_write_text, csv_text, json_text
+from ..io.files import csv_text, json_text, write_files
 from .compare import SchemeResult, exact_to_tolerance
 
 
@@ -87,9 +87,5 @@ def write_comparison(
     curves = [(f"{r.scheme} ({_order_text(r.order, r.errors)})", r.errors) for r in results.values()]
     conv = convergence_png(curves, f"{name}: global error on [0, T]")
     track = tracking_png([(r.scheme, r.tracking) for r in results.values()], flat_names, name)
-    out_dir = Path(out_dir)
-    atomic_write_text(out_dir / "compare.csv", table)
-    atomic_write_bytes(out_dir / "convergence.png", conv)
-    atomic_write_bytes(out_dir / "tracking.png", track)
-    atomic_write_text(out_dir / "compare.json", text)
+    write_files(out_dir, {"compare.csv": table, "convergence.png": conv, "tracking.png": track, "compare.json": text})
     return data

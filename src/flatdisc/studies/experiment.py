@@ -19,7 +19,7 @@ from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
 from ..control.reference import DiscreteReference, discrete_reference
 from ..errors import ChartError, ConfigError
 from ..figures.run import figure_png
-from ..io.files import atomic_write_bytes, atomic_write_text, csv_text, json_text
+from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
 from ..scheme.lifted import DiscreteModel, discretize
 from ..simulation.closed_loop import ClosedLoopResult, check_initial_state, simulate, tracking_verdict
@@ -237,10 +237,7 @@ def write_outputs(exp: Experiment, out_dir: Path) -> dict[str, Any]:
     exp.timings["plot"] = time.perf_counter() - t0
     summ["timings_seconds"] = dict(exp.timings)
     text = json_text(summ)
-    out_dir = Path(out_dir)
-    atomic_write_text(out_dir / "trajectory.csv", table)
-    atomic_write_bytes(out_dir / "figure.png", png)
-    atomic_write_text(out_dir / "summary.json", text)
+    write_files(out_dir, {"trajectory.csv": table, "figure.png": png, "summary.json": text})
     return summ
 
 

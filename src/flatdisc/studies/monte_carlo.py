@@ -24,7 +24,7 @@ from ..control.controller import TrackingController
 from ..control.reference import discrete_reference
 from ..errors import ConfigError
 from ..figures.sweep import histogram_png
-from ..io.files import atomic_write_bytes, atomic_write_text, csv_text, json_text
+from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
 from ..simulation.sweep import COMPLETE, SweepResult, box_samples, plant_for, sweep
 from .experiment import prepare
@@ -305,8 +305,5 @@ def write_study(study: Study, out_dir: Path) -> dict[str, Any]:
     study.timings["write"] = time.perf_counter() - t0
     summ = study_summary(study)
     text = json_text(summ)
-    out_dir = Path(out_dir)
-    atomic_write_text(out_dir / "sweep.csv", table)
-    atomic_write_bytes(out_dir / "sweep.png", png)
-    atomic_write_text(out_dir / "sweep.json", text)
+    write_files(out_dir, {"sweep.csv": table, "sweep.png": png, "sweep.json": text})
     return summ
