@@ -10,10 +10,19 @@ from pathlib import Path
 from ..config import load
 from ..examples_path import bundled_example
 from ..io.files import json_text
-from ..studies.monte_carlo import read_initial_states, run_study, write_study
+from ..studies.monte_carlo import (
+    DEFAULT_CHECK,
+    DEFAULT_RADIUS,
+    DEFAULT_SUBSTEPS,
+    read_initial_states,
+    run_study,
+    write_study,
+)
 from .options import integer, output_folder, real
 
 MAX_SAMPLES = 1_000_000  # the batched loop holds all samples in memory at once
+# the flags passed on to run_study unchanged (each flag's dest is run_study's keyword)
+STUDY_FLAGS = ("samples", "seed", "radius", "integrator", "substeps", "check", "allow_unstable")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,7 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--samples", type=integer(1, MAX_SAMPLES), metavar="N", help="draw N initial states from a box")
     p.add_argument("--seed", type=integer(0), default=0, help="seed of the random draw (default 0)")
     p.add_argument(
-        "--radius", type=real(0.0), default=0.05, help="half-width of the box around initial_state (default 0.05)"
+        "--radius",
+        type=real(0.0),
+        default=DEFAULT_RADIUS,
+        help=f"half-width of the box around initial_state (default {DEFAULT_RADIUS})",
     )
     p.add_argument(
         "--integrator",
@@ -43,13 +55,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="rk4",
         help="plant integrator: batched fixed-step RK4 (default) or solve_ivp per sample (the plant of `run`)",
     )
-    p.add_argument("--substeps", type=integer(1, 10_000), default=4, help="RK4 steps per sample interval (default 4)")
+    p.add_argument(
+        "--substeps",
+        type=integer(1, 10_000),
+        default=DEFAULT_SUBSTEPS,
+        help=f"RK4 steps per sample interval (default {DEFAULT_SUBSTEPS})",
+    )
     p.add_argument(
         "--check",
         type=integer(0),
-        default=2,
+        default=DEFAULT_CHECK,
         metavar="M",
-        help="with rk4: rerun the first M samples with solve_ivp and report the difference (default 2; 0 skips)",
+        help=f"with rk4: rerun the first M samples with solve_ivp and report the difference (default {DEFAULT_CHECK}; 0 skips)",
     )
     p.add_argument("--out", type=output_folder, default="flatdisc-out", help="output folder (default: ./flatdisc-out)")
     p.add_argument("--json", action="store_true", help="print sweep.json to stdout")
@@ -67,18 +84,7 @@ def run(args: argparse.Namespace) -> int:
         comp = [str(s) for s in problem.certificate.compensator_states]
         initial = read_initial_states(args.initial_states, n, len(comp), names, comp)
         source = {"kind": "file", "path": str(args.initial_states), "samples": len(initial)}
-    study = run_study(
-        problem,
-        initial,
-        samples=args.samples,
-        seed=args.seed,
-        radius=args.radius,
-        integrator=args.integrator,
-        substeps=args.substeps,
-        check=args.check,
-        allow_unstable=args.allow_unstable,
-        source=source,
-    )
+    study = run_study(problem, initial, source=source, **{flag: getattr(args, flag) for flag in STUDY_FLAGS})
     summ = write_study(study, args.out)
     if args.json:
         sys.stdout.write(json_text(summ))
