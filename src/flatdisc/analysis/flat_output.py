@@ -22,7 +22,7 @@ check that is still not clear-cut is reported ``decided = False`` with its margi
 from __future__ import annotations
 
 import random
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -117,6 +117,35 @@ def _escalating(
     return (ok, order, ranks, reason), margins, clear
 
 
+def _checked(
+    run: Callable[[Backend], tuple[bool, int | None, list[int], str, RankLog]],
+    precision: int | None,
+    output: Sequence[sp.Expr],
+    seed: int,
+    point: Sequence[sp.Expr],
+    values: Mapping[sp.Symbol, sp.Expr],
+    *,
+    derivatives: bool = False,
+) -> FlatOutputCheck:
+    """The rank check ``run`` decided by :func:`_escalating`, as a :class:`FlatOutputCheck`
+    of ``output`` at ``point`` (``derivatives``: the reason speaks of time derivatives, not shifts)."""
+    (ok, order, ranks, reason), margins, clear = _escalating(run, precision)
+    if derivatives:
+        reason = reason.replace("shifts", "time derivatives")
+    return FlatOutputCheck(
+        ok,
+        tuple(sp.sstr(e) for e in output),
+        order,
+        tuple(ranks),
+        reason,
+        seed,
+        tuple(sp.sstr(c) for c in point),
+        {str(k): sp.sstr(v) for k, v in values.items()},
+        margins,
+        clear,
+    )
+
+
 def check_discrete_flat_output(
     system: DiscreteSystem,
     output: Sequence[sp.Expr],
@@ -193,19 +222,7 @@ def check_discrete_flat_output(
         log = RankLog()
         return (*_decide(block, N_max + 1, selectors, m, log, bk), log)
 
-    (ok, order, ranks, reason), margins, clear = _escalating(run, precision)
-    return FlatOutputCheck(
-        ok,
-        tuple(sp.sstr(e) for e in output),
-        order,
-        tuple(ranks),
-        reason,
-        seed,
-        tuple(sp.sstr(c) for c in point),
-        {str(k): sp.sstr(v) for k, v in values.items()},
-        margins,
-        clear,
-    )
+    return _checked(run, precision, output, seed, point, values)
 
 
 def input_derivatives(inputs: Sequence[sp.Symbol], order: int) -> list[tuple[sp.Symbol, ...]]:
@@ -296,17 +313,4 @@ def check_continuous_flat_output(
         log = RankLog()
         return (*_decide(block, N_max + 1, selectors, m, log, bk), log)
 
-    (ok, order, ranks, reason), margins, clear = _escalating(run, precision)
-    reason = reason.replace("shifts", "time derivatives")
-    return FlatOutputCheck(
-        ok,
-        tuple(sp.sstr(e) for e in output),
-        order,
-        tuple(ranks),
-        reason,
-        seed,
-        tuple(sp.sstr(c) for c in point),
-        {str(k): sp.sstr(v) for k, v in values.items()},
-        margins,
-        clear,
-    )
+    return _checked(run, precision, output, seed, point, values, derivatives=True)
