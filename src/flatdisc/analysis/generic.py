@@ -89,19 +89,25 @@ def _svd_rank(s: np.ndarray, tol: float) -> int:
     return int(np.sum(s > tol * s[0])) if s.size and s[0] > 0 else 0
 
 
+def _ranked_svd(M: np.ndarray, log: RankLog | None, backend: Backend):
+    """(U, s, Vᵀ, r): the SVD M = U diag(s) Vᵀ and the numerical rank r (singular values
+    above tol·σ_max), recorded in ``log``; FloatingPointError on non-finite entries."""
+    if not backend.isfinite(M):
+        raise FloatingPointError("non-finite entries in a rank computation")
+    U, s, Vt = backend.svd(M)
+    r = _svd_rank(s, backend.tol)
+    if log is not None:
+        log.record(s, r)
+    return U, s, Vt, r
+
+
 def rank_of(M: np.ndarray, log: RankLog | None = None, backend: Backend | None = None) -> int:
     """Numerical rank: singular values above tol·σ_max."""
     backend = backend or FLOAT
     M = np.atleast_2d(np.asarray(M))
     if M.size == 0:
         return 0
-    if not backend.isfinite(M):
-        raise FloatingPointError("non-finite entries in a rank computation")
-    _, s, _ = backend.svd(M)
-    r = _svd_rank(s, backend.tol)
-    if log is not None:
-        log.record(s, r)
-    return r
+    return _ranked_svd(M, log, backend)[3]
 
 
 def column_space(M: np.ndarray, log: RankLog | None = None, backend: Backend | None = None):
@@ -113,12 +119,7 @@ def column_space(M: np.ndarray, log: RankLog | None = None, backend: Backend | N
     if M.shape[1] == 0:
         eye = backend.asarray(np.eye(n))
         return eye[:, :0], eye
-    if not backend.isfinite(M):
-        raise FloatingPointError("non-finite entries in a rank computation")
-    U, s, _ = backend.svd(M)
-    r = _svd_rank(s, backend.tol)
-    if log is not None:
-        log.record(s, r)
+    U, _, _, r = _ranked_svd(M, log, backend)
     return U[:, :r], U[:, r:]
 
 
@@ -129,12 +130,7 @@ def null_space(rows: np.ndarray, log: RankLog | None = None, backend: Backend | 
     n = rows.shape[1]
     if rows.shape[0] == 0:
         return backend.asarray(np.eye(n))
-    if not backend.isfinite(rows):
-        raise FloatingPointError("non-finite entries in a rank computation")
-    _, s, Vt = backend.svd(rows)
-    r = _svd_rank(s, backend.tol)
-    if log is not None:
-        log.record(s, r)
+    _, _, Vt, r = _ranked_svd(rows, log, backend)
     return Vt[r:].T
 
 
