@@ -9,7 +9,7 @@ import time
 
 import control as ct
 import numpy as np
-from scipy_loop import A_h, B_h, K, N, f, h, phi, phi_inv, psi, reset
+from scipy_loop import A_h, B_h, K, N, f, h, phi, phi_inv, psi, reference, reset
 
 
 def main():
@@ -20,12 +20,7 @@ def main():
         message = None
     except Exception as exc:  # noqa: BLE001 - report whatever python-control says
         message = f"{type(exc).__name__}: {exc}"
-    t = h * np.arange(N + 4)
-    p1 = 0.3 + 0.05 * np.sin(0.4 * np.pi * t)
-    p2 = 0.1 + 0.05 * np.sin(0.2 * np.pi * t)
-    d = lambda p, j: np.diff(p, j)[: N + 1] / h**j  # noqa: E731
-    zref = np.column_stack([p1[: N + 1], d(p1, 1), d(p1, 2), p2[: N + 1], d(p2, 1)])
-    vref = np.column_stack([d(p1, 3), d(p2, 2)])
+    zref, vref = reference()
     start = time.perf_counter()
     xi = np.array([0.5, 0.2, 0.1, 0.2, 0.0])
     xp = xi[:4].copy()
@@ -42,7 +37,7 @@ def main():
         if (k + 1) % reset == 0:
             xi[:4] = xp
     loop = time.perf_counter() - start
-    err = np.abs([xp[0] - xp[1] ** 2 - p1[N], xp[3] - p2[N]])
+    err = np.abs([xp[0] - xp[1] ** 2 - zref[N, 0], xp[3] - zref[N, 3]])
     print(json.dumps({"loop_seconds": loop, "tracking_error_final": err.tolist(), "interconnect_error": message}))
 
 

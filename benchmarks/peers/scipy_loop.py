@@ -46,13 +46,20 @@ def psi(xi, v):
     return np.array([((1 + x3) * v[0] - x4 * v[1] - (1 + x3) ** 2 * y**2) / d, y])
 
 
-def main():
+def reference():
+    """(z*, v*): the sampled references p1, p2 and their forward differences up to the
+    chain lengths (3 and 2), z* over the N + 1 sample times, v* the highest differences."""
     t = h * np.arange(N + 4)
     p1 = 0.3 + 0.05 * np.sin(0.4 * np.pi * t)
     p2 = 0.1 + 0.05 * np.sin(0.2 * np.pi * t)
     d = lambda p, j: np.diff(p, j)[: N + 1] / h**j  # noqa: E731
     zref = np.column_stack([p1[: N + 1], d(p1, 1), d(p1, 2), p2[: N + 1], d(p2, 1)])
     vref = np.column_stack([d(p1, 3), d(p2, 2)])
+    return zref, vref
+
+
+def main():
+    zref, vref = reference()
     start = time.perf_counter()
     xi = np.array([0.5, 0.2, 0.1, 0.2, 0.0])
     xp = xi[:4].copy()
@@ -66,7 +73,7 @@ def main():
         if (k + 1) % reset == 0:
             xi[:4] = xp
     loop = time.perf_counter() - start
-    err = np.abs([xp[0] - xp[1] ** 2 - p1[N], xp[3] - p2[N]])
+    err = np.abs([xp[0] - xp[1] ** 2 - zref[N, 0], xp[3] - zref[N, 3]])
     print(json.dumps({"loop_seconds": loop, "tracking_error_final": err.tolist()}))
 
 
