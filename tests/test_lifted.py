@@ -142,8 +142,10 @@ def test_a_baseline_model_steps_by_its_scheme_and_keeps_the_coordinates(seed_mod
 def test_a_baseline_step_that_is_not_finite_is_a_chart_error(seed_model):
     model = seed_model.with_baseline("euler")
     xi = np.array([[0.1, 0.0, 0.0, 0.0, 0.0], [np.inf, 0.0, 0.0, 0.0, 0.0]])
-    out, ok, reason = model.step_masked(xi, np.zeros((2, 2)))
-    assert ok.tolist() == [True, False] and np.isnan(out[1]).all() and "not finite" in reason[1]
+    out, ok, code = model.step_masked(xi, np.zeros((2, 2)))
+    assert ok.tolist() == [True, False] and np.isnan(out[1]).all()
+    assert code.dtype == np.int8 and code.tolist() == [ChartExit.OK, ChartExit.NOT_FINITE]
+    assert model.step_reasons(code, xi, np.zeros((2, 2))).tolist() == ["", "the Euler step is not finite"]
     with pytest.raises(fd.ChartError, match="Euler step is not finite"):
         model.step(xi[1], np.zeros(2))
 
@@ -215,3 +217,25 @@ def test_feedback_singular_on_the_chart_boundary(seed_model):
     xi = np.array([0.0, 0.0, 0.0, 1.0, 1.0])  # 1 + x3 − x4·y = 0
     with pytest.raises(fd.ChartError, match="singular"):
         seed_model.feedback(xi, np.zeros(2))
+
+
+def test_chart_exits_are_codes_with_the_messages_of_the_raised_errors(seed_model):
+    """step_masked/feedback_masked give ChartExit codes; reasons() gives, per failed
+    sample, exactly the message (and code) of the ChartError the one-point call raises."""
+    rng = np.random.default_rng(3)
+    xi = rng.uniform(-3.0, 3.0, size=(64, seed_model.n_xi))
+    xi[0] = [0.0, 0.0, -1.0, 0.0, 0.0]  # x3 - x4*y + 1 = 0: ψ is singular there
+    v = rng.uniform(-3.0, 3.0, size=(64, seed_model.n_v))
+    for masked, reasons, point in (
+        (seed_model.step_masked, seed_model.step_reasons, seed_model.step),
+        (seed_model.feedback_masked, seed_model.feedback_reasons, seed_model.feedback),
+    ):
+        _, ok, code = masked(xi, v)
+        assert code.dtype == np.int8 and np.array_equal(ok, code == ChartExit.OK) and not ok.all()
+        texts = reasons(code, xi, v)
+        for i in np.flatnonzero(~ok):
+            with pytest.raises(fd.ChartError) as info:
+                point(xi[i], v[i])
+            assert info.value.code == ChartExit(int(code[i])) and info.value.reason == texts[i]
+        assert (texts[ok] == "").all()
+    assert ChartExit(int(seed_model.feedback_masked(xi, v)[2][0])) is ChartExit.FEEDBACK_SINGULAR

@@ -39,5 +39,11 @@ class Scheme(Protocol):
         ...
 
     def step_masked(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(ξ⁺, ok, reason) per sample; samples that cannot be advanced hold NaN."""
+        """(ξ⁺, ok, code) per sample; samples that cannot be advanced hold NaN and their
+        :class:`~flatdisc.chart_exit.ChartExit` code (an ``int8`` array, ``OK`` elsewhere)."""
+        ...
+
+    def reasons(self, code: np.ndarray, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The messages (an object array, ``""`` where ``OK``) of the codes
+        :meth:`step_masked` gave for the same (ξ, v): the texts its ChartErrors carry."""
         ...

@@ -15,6 +15,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from ..chart_exit import ChartExit
 from ..errors import ChartError
 from .codegen import VectorFunction
 
@@ -35,22 +36,33 @@ class ExplicitScheme(ABC):
         """Ψ_h(ξ, v) without checks."""
 
     def step_masked(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(ξ⁺, ok, reason) per sample; a sample whose ξ⁺ is not finite holds NaN."""
+        """(ξ⁺, ok, code) per sample; a sample whose ξ⁺ is not finite holds NaN and the
+        code ``ChartExit.NOT_FINITE`` (``int8``, ``OK`` elsewhere)."""
         xi = np.asarray(xi, dtype=float)
         with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
             out = self.advance(xi, v)
         ok = np.isfinite(out).all(axis=-1)
-        reason = np.full(ok.shape, "", dtype=object)
-        reason[~ok] = f"the {self.label} step is not finite"
+        code = np.where(ok, np.int8(ChartExit.OK), np.int8(ChartExit.NOT_FINITE)).astype(np.int8)
         out[~ok] = np.nan
-        return out, ok, reason
+        return out, ok, code
+
+    def reasons(self, code: np.ndarray, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The messages of :meth:`step_masked`'s codes: an object array, ``""`` where ``OK``."""
+        code = np.asarray(code)
+        out = np.full(code.shape, "", dtype=object)
+        out[code != ChartExit.OK] = self._not_finite
+        return out
+
+    @property
+    def _not_finite(self) -> str:
+        return f"the {self.label} step is not finite"
 
     def step(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """ξ⁺; :class:`ChartError` if it is not finite."""
+        """ξ⁺; :class:`ChartError` (code ``NOT_FINITE``) if it is not finite."""
         xi = np.asarray(xi, dtype=float)
         out = self.advance(xi, v)
         if not np.isfinite(out).all():
-            raise ChartError(f"the {self.label} step is not finite", state=xi)
+            raise ChartError(self._not_finite, state=xi, code=ChartExit.NOT_FINITE)
         return out
 
 

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from .tolerances import ROUND_TRIP_TOL
+
 MAX_BRANCHES = 16
 
 
@@ -195,7 +197,8 @@ def solve_closed_form(
         except (TypeError, ZeroDivisionError):
             continue
         err = max(abs(val - point_xi[x]) for val, x in zip(values, xi, strict=True))
-        if err < 1e-8 * (1 + max(abs(p) for p in point_xi.values())):
+        # the branch through the operating point: the round-trip tolerance of Φ⁻¹
+        if err < ROUND_TRIP_TOL * (1 + max(abs(p) for p in point_xi.values())):
             best, best_num, best_guards = sol, num, branch_guards
             break
     if best is None:

@@ -1,6 +1,7 @@
 """The flat feedback u = ψ(x, y, v) of a verified certificate, compiled, with its chart
-guard: a denominator of ψ that vanishes (|d| ≤ 1e-12) or a non-finite value is a chart
-exit, never a NaN passed on to the plant.
+guard: a denominator of ψ that vanishes (|d| ≤ :data:`~.tolerances.DENOMINATOR_MIN`) or a
+non-finite value is a chart exit (:attr:`ChartExit.FEEDBACK_SINGULAR`,
+:attr:`ChartExit.FEEDBACK_NOT_FINITE`), never a NaN passed on to the plant.
 """
 
 from __future__ import annotations
@@ -11,8 +12,12 @@ import numpy as np
 import sympy as sp
 
 from ..certificate.verify import VerifiedCertificate
+from ..chart_exit import ChartExit, codes
 from ..errors import ChartError
 from .codegen import VectorFunction
+from .tolerances import DENOMINATOR_MIN
+
+_NOT_FINITE = "the feedback ψ is not finite"
 
 
 class Feedback:
@@ -37,39 +42,56 @@ class Feedback:
             # one point: the scalar code, same tests; anything unusual takes the array path
             vals = xi.tolist() + v.tolist()
             dens = () if self._psi_den is None else self._psi_den.scalar(vals)
-            if dens is not None and all(abs(d) > 1e-12 for d in dens):
+            if dens is not None and all(abs(d) > DENOMINATOR_MIN for d in dens):
                 u = self.psi_fn.scalar(vals)
                 if u is not None and all(math.isfinite(c) for c in u):
                     return np.array(u, dtype=float)
         if self._psi_den is not None:
             den = self._psi_den(xi, v)
-            bad = ~(np.abs(den) > 1e-12)
+            bad = ~(np.abs(den) > DENOMINATOR_MIN)
             if bad.any():
                 idx = np.argwhere(bad)[0]
                 state = xi.reshape(-1, self.n_xi)[0] if xi.ndim == 1 else xi[tuple(idx[:-1])]
-                raise ChartError(f"the feedback ψ is singular: {self._psi_den_text[idx[-1]]} = 0", state=state)
+                raise ChartError(self._singular(int(idx[-1])), state=state, code=ChartExit.FEEDBACK_SINGULAR)
         u = self.psi_fn(xi, v)
         if not np.isfinite(u).all():
-            raise ChartError("the feedback ψ is not finite", state=xi)
+            raise ChartError(_NOT_FINITE, state=xi, code=ChartExit.FEEDBACK_NOT_FINITE)
         return u
 
+    def _singular(self, j: int) -> str:
+        return f"the feedback ψ is singular: {self._psi_den_text[j]} = 0"
+
+    def _bad_denominators(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """|d_j(ξ, v)| ≤ DENOMINATOR_MIN per sample and denominator j (NaN counts as zero)."""
+        return ~(np.abs(self._psi_den(xi, v)) > DENOMINATOR_MIN)
+
     def masked(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(u, ok, reason) per sample: u = ψ(x, y, v) where defined; failed samples hold
-        NaN and the reason (a vanishing denominator of ψ, or a non-finite value)."""
+        """(u, ok, code) per sample: u = ψ(x, y, v) where defined; failed samples hold
+        NaN and their :class:`ChartExit` code (``int8``): ``FEEDBACK_SINGULAR`` where a
+        denominator of ψ vanishes, ``FEEDBACK_NOT_FINITE`` where ψ is not finite;
+        :meth:`reasons` gives their messages."""
         xi = np.asarray(xi, dtype=float)
         v = np.asarray(v, dtype=float)
-        batch = np.broadcast_shapes(xi.shape[:-1], v.shape[:-1])
-        ok = np.ones(batch, dtype=bool)
-        reason = np.full(batch, "", dtype=object)
+        code = codes(np.broadcast_shapes(xi.shape[:-1], v.shape[:-1]))
         if self._psi_den is not None:
-            bad = ~(np.abs(self._psi_den(xi, v)) > 1e-12)
-            for j, text in enumerate(self._psi_den_text):
-                fresh = bad[..., j] & ok
-                reason[fresh] = f"the feedback ψ is singular: {text} = 0"
-                ok &= ~bad[..., j]
+            code[self._bad_denominators(xi, v).any(axis=-1)] = ChartExit.FEEDBACK_SINGULAR
         u = self.psi_fn(xi, v)
-        fresh = ok & ~np.isfinite(u).all(axis=-1)
-        reason[fresh] = "the feedback ψ is not finite"
-        ok &= ~fresh
+        code[(code == ChartExit.OK) & ~np.isfinite(u).all(axis=-1)] = ChartExit.FEEDBACK_NOT_FINITE
+        ok = code == ChartExit.OK
         u[~ok] = np.nan
-        return u, ok, reason
+        return u, ok, code
+
+    def reasons(self, code: np.ndarray, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The messages of the codes :meth:`masked` gave for (ξ, v): an object array,
+        ``""`` where ``OK``; a singular ψ names its first vanishing denominator."""
+        code = np.asarray(code)
+        out = np.full(code.shape, "", dtype=object)
+        out[code == ChartExit.FEEDBACK_NOT_FINITE] = _NOT_FINITE
+        singular = code == ChartExit.FEEDBACK_SINGULAR
+        if singular.any() and self._psi_den is not None:
+            first = np.argmax(self._bad_denominators(np.asarray(xi, dtype=float), np.asarray(v, dtype=float)), axis=-1)
+            first = np.broadcast_to(first, code.shape)
+            for idx in np.ndindex(code.shape):
+                if singular[idx]:
+                    out[idx] = self._singular(int(first[idx]))
+        return out

@@ -15,6 +15,7 @@ import sympy as sp
 
 from ..errors import InputError
 from .codegen import Program
+from .tolerances import DENOMINATOR_MIN, ROUND_TRIP_TOL
 
 if TYPE_CHECKING:
     from .coordinates import Coordinates
@@ -40,8 +41,9 @@ class StepKernel:
 
     compiled for NumPy (a batch, no Python loop over it) and for floats (one point). The
     acceptance test is that of :class:`PhiInverse` (discriminants ≥ 0, |denominators| >
-    1e-12, round trip ‖Φ(ξ⁺) − w‖∞ ≤ 1e-8 (1 + ‖w‖∞)); samples it rejects are recomputed
-    by :class:`PhiInverse` for their reasons. With a Newton inverse only z ↦ w is fused.
+    :data:`~.tolerances.DENOMINATOR_MIN`, round trip ‖Φ(ξ⁺) − w‖∞ ≤
+    :data:`~.tolerances.ROUND_TRIP_TOL`·(1 + ‖w‖∞)); samples it rejects are recomputed by
+    :class:`PhiInverse` for their codes. With a Newton inverse only z ↦ w is fused.
     """
 
     def __init__(self, coords: Coordinates, A_h: np.ndarray, B_h: np.ndarray, v: Sequence[sp.Symbol]) -> None:
@@ -81,8 +83,8 @@ class StepKernel:
                 np_tests.append(f"(_g{j} >= 0.0)")
                 py_tests.append(f"(_g{j} >= 0.0)")
             else:
-                np_tests.append(f"(numpy.abs(_g{j}) > 1e-12)")
-                py_tests.append(f"(abs(_g{j}) > 1e-12)")
+                np_tests.append(f"(numpy.abs(_g{j}) > {DENOMINATOR_MIN!r})")
+                py_tests.append(f"(abs(_g{j}) > {DENOMINATOR_MIN!r})")
 
         def nested_max(items: list[str]) -> str:
             out = items[0]
@@ -93,10 +95,10 @@ class StepKernel:
         np_lines = [
             f"_scale = 1.0 + {nested_max([f'numpy.abs(_w{i})' for i in range(n)])}",
             f"_res = {nested_max([f'numpy.abs(_r{i} - _w{i})' for i in range(n)])}",
-            "_ok = " + " & ".join([*np_tests, "(_res <= 1e-8*_scale)"]),
+            "_ok = " + " & ".join([*np_tests, f"(_res <= {ROUND_TRIP_TOL!r}*_scale)"]),
         ]
         py_lines = [
-            f"_tol = 1e-8*(1.0 + max({', '.join(f'abs(_w{i})' for i in range(n))}))",
+            f"_tol = {ROUND_TRIP_TOL!r}*(1.0 + max({', '.join(f'abs(_w{i})' for i in range(n))}))",
             "_ok = " + " and ".join([*py_tests, *(f"(abs(_r{i} - _w{i}) <= _tol)" for i in range(n))]),
         ]
         prog.text(np_lines, py_lines)
@@ -131,16 +133,24 @@ class StepKernel:
             return None
         return np.array(out[:-1], dtype=float)
 
+    def _evaluate(self, fn, xi: np.ndarray, v: np.ndarray) -> tuple[tuple[int, ...], list]:
+        """(batch shape, the output columns) of a generated batch function at (ξ, v)."""
+        xi = np.asarray(xi, dtype=float)
+        v = np.asarray(v, dtype=float)
+        cols = self._columns(xi, self.n, "ξ") + self._columns(v, self.m, "v")
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            return np.broadcast_shapes(xi.shape[:-1], v.shape[:-1]), list(fn(*cols))
+
+    def _stacked(self, batch: tuple[int, ...], columns: list) -> np.ndarray:
+        out = np.empty(batch + (self.n,))
+        for j, col in enumerate(columns):
+            out[..., j] = col
+        return out
+
     def batch(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(ξ⁺, ok) for a batch; rejected samples hold whatever the formulas gave."""
-        cols = self._columns(xi, self.n, "ξ") + self._columns(v, self.m, "v")
-        batch = np.broadcast_shapes(xi.shape[:-1], v.shape[:-1])
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            *sol, ok = self._batch(*cols)
-        out = np.empty(batch + (self.n,))
-        for j, col in enumerate(sol):
-            out[..., j] = col
-        return out, np.array(np.broadcast_to(ok, batch), dtype=bool)
+        batch, (*sol, ok) = self._evaluate(self._batch, xi, v)
+        return self._stacked(batch, sol), np.array(np.broadcast_to(ok, batch), dtype=bool)
 
     def linear_point(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray | None:
         """w = A_h Φ(ξ) + B_h v at one point on floats, or None (then :meth:`linear`)."""
@@ -153,13 +163,4 @@ class StepKernel:
 
     def linear(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
         """w = A_h Φ(ξ) + B_h v for a batch (or one point)."""
-        xi = np.asarray(xi, dtype=float)
-        v = np.asarray(v, dtype=float)
-        cols = self._columns(xi, self.n, "ξ") + self._columns(v, self.m, "v")
-        batch = np.broadcast_shapes(xi.shape[:-1], v.shape[:-1])
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            w = self._linear(*cols)
-        out = np.empty(batch + (self.n,))
-        for j, col in enumerate(w):
-            out[..., j] = col
-        return out
+        return self._stacked(*self._evaluate(self._linear, xi, v))

@@ -23,6 +23,7 @@ import numpy as np
 import sympy as sp
 
 from ..certificate.verify import VerifiedCertificate
+from ..chart_exit import ChartExit, codes
 from ..errors import ChartError, ConfigError
 from ..maps.base import DiscretizationMap
 from .base import Scheme
@@ -75,45 +76,63 @@ class LiftedScheme:
             self._kernel = self.coords.kernel(self.linear.A_h, self.linear.B_h, self._v)
         return self._kernel
 
-    def _solve(self, z_next: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        out, ok, code = self.inverse.solve(z_next, xi)
-        return out, ok, self.inverse.reasons(code, z_next, xi)
+    def _closed_subset(self, xi: np.ndarray, v: np.ndarray, bad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ξ, A_hΦ(ξ) + B_hv) of the samples ``bad`` through the reference path, where
+        the fused closed-form kernel rejected them."""
+        xb = np.broadcast_to(xi, bad.shape + (self.n_xi,))[bad]
+        vb = np.broadcast_to(v, bad.shape + (self.n_v,))[bad]
+        return xb, self.linear.step(self.coords.phi(xb), vb)
 
-    def _step_slow(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        z_next = self.linear.step(self.coords.phi(xi), np.asarray(v, dtype=float))
-        return self._solve(z_next, xi)
+    def _linear(self, kern: StepKernel, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        w = kern.linear_point(xi, v)
+        return kern.linear(xi, v) if w is None else w
 
     def step_masked(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(F_h(ξ, v), ok, reason) per sample; failed samples hold NaN."""
+        """(F_h(ξ, v), ok, code) per sample; failed samples hold NaN and the
+        :class:`~flatdisc.chart_exit.ChartExit` code of Φ⁻¹ (``int8``, ``OK`` elsewhere)."""
         xi = np.asarray(xi, dtype=float)
         v = np.asarray(v, dtype=float)
         kern = self.kernel()
-        if kern.closed:
-            out, ok = kern.batch(xi, v)
-            reason = np.full(ok.shape, "", dtype=object)
-            if not ok.all():
-                # the failed samples again through the reference path, for their reasons
-                bad = ~ok
-                xb = np.broadcast_to(xi, ok.shape + (self.n_xi,))[bad]
-                vb = np.broadcast_to(v, ok.shape + (self.n_v,))[bad]
-                out_b, ok_b, reason_b = self._step_slow(xb, vb)
-                out[bad], ok[bad], reason[bad] = out_b, ok_b, reason_b
-            return out, ok, reason
-        w = kern.linear_point(xi, v)
-        z_next = kern.linear(xi, v) if w is None else w
-        return self._solve(z_next, xi)
+        if not kern.closed:
+            return self.inverse.solve(self._linear(kern, xi, v), xi)
+        out, ok = kern.batch(xi, v)
+        code = codes(ok.shape)
+        if not ok.all():
+            # the failed samples again through the reference path, for their codes
+            bad = ~ok
+            xb, z_next = self._closed_subset(xi, v, bad)
+            out[bad], ok[bad], code[bad] = self.inverse.solve(z_next, xb)
+        return out, ok, code
+
+    def reasons(self, code: np.ndarray, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The messages of the codes :meth:`step_masked` gave for (ξ, v) (Φ⁻¹'s
+        :meth:`~PhiInverse.reasons` at the same points): an object array, ``""`` where ``OK``."""
+        code = np.asarray(code)
+        xi = np.asarray(xi, dtype=float)
+        v = np.asarray(v, dtype=float)
+        kern = self.kernel()
+        if not kern.closed:
+            return self.inverse.reasons(code, self._linear(kern, xi, v), xi)
+        out = np.full(code.shape, "", dtype=object)
+        bad = code != ChartExit.OK
+        if bad.any():
+            xb, z_next = self._closed_subset(xi, v, bad)
+            out[bad] = self.inverse.reasons(code[bad], z_next, xb)
+        return out
 
     def step(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """ξ⁺ = F_h(ξ, v); :class:`ChartError` if a sample leaves the chart."""
+        """ξ⁺ = F_h(ξ, v); :class:`ChartError` (with its code) if a sample leaves the chart."""
         kern = self.kernel()
         if kern.closed:
             fast = kern.point(xi, v)
             if fast is not None:
                 return fast
-        out, ok, reason = self.step_masked(xi, v)
+        out, ok, code = self.step_masked(xi, v)
         if not ok.all():
+            reason = self.reasons(code, xi, v)
             i = int(np.flatnonzero(~ok.reshape(-1))[0])
-            raise ChartError(str(reason.reshape(-1)[i]), state=np.asarray(xi, dtype=float).reshape(-1, self.n_xi)[i])
+            state = np.asarray(xi, dtype=float).reshape(-1, self.n_xi)[i]
+            raise ChartError(str(reason.reshape(-1)[i]), state=state, code=ChartExit(int(code.reshape(-1)[i])))
         return out
 
     def lifted_map(self, xi: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,6 +142,11 @@ class LiftedScheme:
         rho = np.einsum("...ij,...j->...i", self.coords.jacobian(xi), np.asarray(nu, dtype=float))
         M1, M2 = self.linear.M1, self.linear.M2
         return self.inverse(z + rho @ M1.T, xi), self.inverse(z + rho @ M2.T, xi)
+
+
+def _part(part: str, name: str, doc: str) -> property:
+    """A read-only attribute of the model that is ``<part>.<name>`` of one of its parts."""
+    return property(lambda self: getattr(getattr(self, part), name), doc=doc)
 
 
 class DiscreteModel:
@@ -191,52 +215,23 @@ class DiscreteModel:
         return DiscreteModel(self.certificate, coords, self.psi, self.F_fn, self.linear, scheme)
 
     # -- the parts ---------------------------------------------------------------------
-    @property
-    def order(self) -> float:
-        """The order of the scheme (``math.inf``: exact for constant v)."""
-        return self.scheme.order
-
-    @property
-    def inverse(self) -> PhiInverse:
-        """Φ⁻¹ of the coordinates, whatever the scheme (:meth:`with_inverse` for another)."""
-        return self.coords.inverse
-
-    @property
-    def operating_point(self) -> tuple[float, ...] | None:
-        return self.coords.operating_point
-
-    @property
-    def z_syms(self) -> tuple[sp.Symbol, ...]:
-        return self.coords.z_syms
-
-    @property
-    def phi_fn(self) -> VectorFunction:
-        return self.coords.phi_fn
-
-    @property
-    def jac_fn(self) -> VectorFunction:
-        return self.coords.jac_fn
-
-    @property
-    def flat_fn(self) -> VectorFunction:
-        return self.coords.flat_fn
-
-    @property
-    def psi_fn(self) -> VectorFunction:
-        return self.psi.psi_fn
+    order = _part("scheme", "order", "The order of the scheme (``math.inf``: exact for constant v).")
+    inverse = _part(
+        "coords", "inverse", "Φ⁻¹ of the coordinates, whatever the scheme (:meth:`with_inverse` for another)."
+    )
+    operating_point = _part(
+        "coords", "operating_point", "The operating point the coordinates were compiled at, or None."
+    )
+    z_syms = _part("coords", "z_syms", "The symbols z of the linearizing coordinates z = Φ(ξ).")
+    phi_fn = _part("coords", "phi_fn", "Φ, generated.")
+    jac_fn = _part("coords", "jac_fn", "DΦ, generated.")
+    flat_fn = _part("coords", "flat_fn", "The flat outputs L·Φ, generated.")
+    psi_fn = _part("psi", "psi_fn", "ψ, generated.")
 
     # -- coordinates -------------------------------------------------------------------
-    def phi(self, xi: np.ndarray) -> np.ndarray:
-        """z = Φ(ξ)."""
-        return self.coords.phi(xi)
-
-    def jacobian(self, xi: np.ndarray) -> np.ndarray:
-        """DΦ(ξ), shape (…, n, n)."""
-        return self.coords.jacobian(xi)
-
-    def flat_outputs(self, xi: np.ndarray) -> np.ndarray:
-        """The continuous flat outputs L·Φ(ξ)."""
-        return self.coords.flat_outputs(xi)
+    phi = _part("coords", "phi", "z = Φ(ξ) (a method: ``model.phi(xi)``).")
+    jacobian = _part("coords", "jacobian", "DΦ(ξ), shape (…, n, n) (a method).")
+    flat_outputs = _part("coords", "flat_outputs", "The continuous flat outputs L·Φ(ξ) (a method).")
 
     def discrete_flat_outputs(self, xi: np.ndarray) -> np.ndarray:
         """The flat outputs L_h·Φ(ξ) of the discrete system."""
@@ -252,8 +247,13 @@ class DiscreteModel:
         return self.scheme.step(xi, v)
 
     def step_masked(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(S_h(ξ, v), ok, reason) per sample; failed samples hold NaN."""
+        """(S_h(ξ, v), ok, code) per sample; failed samples hold NaN and their
+        :class:`~flatdisc.chart_exit.ChartExit` code (``int8``, ``OK`` elsewhere)."""
         return self.scheme.step_masked(xi, v)
+
+    def step_reasons(self, code: np.ndarray, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The messages of :meth:`step_masked`'s codes for the same (ξ, v) (``""`` where ``OK``)."""
+        return self.scheme.reasons(code, xi, v)
 
     def step_kernel(self) -> StepKernel:
         """The fused generated step of the lifted scheme with this model's (A_h, B_h)."""
@@ -268,9 +268,13 @@ class DiscreteModel:
         return self.psi(xi, v)
 
     def feedback_masked(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(u, ok, reason) per sample: u = ψ(x, y, v) where defined; failed samples hold
-        NaN and the reason (a vanishing denominator of ψ, or a non-finite value)."""
+        """(u, ok, code) per sample: u = ψ(x, y, v) where defined; failed samples hold
+        NaN and their ChartExit code (a vanishing denominator of ψ, or a non-finite value)."""
         return self.psi.masked(xi, v)
+
+    def feedback_reasons(self, code: np.ndarray, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The messages of :meth:`feedback_masked`'s codes for the same (ξ, v)."""
+        return self.psi.reasons(code, xi, v)
 
     # -- baselines ---------------------------------------------------------------------
     def euler(self) -> EulerScheme:

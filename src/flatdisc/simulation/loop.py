@@ -33,15 +33,8 @@ from ..scheme.lifted import DiscreteModel
 MODEL_BLOW_UP = 1e12
 COMPLETE, CHART_EXIT, PLANT_FAILURE, MODEL_BLOW_UP_STATUS = "complete", "chart_exit", "plant_failure", "model_blow_up"
 STATUSES = (COMPLETE, CHART_EXIT, PLANT_FAILURE, MODEL_BLOW_UP_STATUS)
-KEYWORDS = (  # the scheme's reason texts → ChartExit, until the scheme reports codes itself
-    ("negative discriminant", ChartExit.DISCRIMINANT),
-    ("singular closed-form", ChartExit.SINGULAR_INVERSE),
-    ("not finite", ChartExit.NOT_FINITE),
-    ("another branch", ChartExit.BRANCH),
-    ("singular DΦ", ChartExit.NEWTON_SINGULAR),
-    ("needs a guess", ChartExit.NO_GUESS),
-    ("Newton", ChartExit.NEWTON),
-)
+_ONE_OK = np.ones(1, dtype=bool)  # ``ok`` of a batch of one sample whose map succeeded (read-only)
+_ONE_OK.setflags(write=False)
 
 
 class BatchPlant(Protocol):
@@ -111,33 +104,23 @@ class LoopResult:
     signals: dict[int, Signals] = field(default_factory=dict)
 
 
-def chart_exit_codes(why: np.ndarray, *, feedback: bool) -> tuple[np.ndarray, list[str]]:
-    """(ChartExit codes, texts) of the failed samples' reasons, which the scheme gives as
-    ChartExit codes or as texts."""
-    why = np.asarray(why).reshape(-1)
-    if why.dtype.kind in "iu":
-        codes = why.astype(np.int8)
-        return codes, [ChartExit(int(c)).message for c in codes]
-    texts = [str(w) for w in why.tolist()]
-    return np.array([_classify(t, feedback) for t in texts], dtype=np.int8), texts
-
-
-def _classify(text: str, feedback: bool) -> ChartExit:
-    if feedback:
-        return ChartExit.FEEDBACK_SINGULAR if "singular" in text else ChartExit.FEEDBACK_NOT_FINITE
-    return next((code for word, code in KEYWORDS if word in text), ChartExit.BOUNDARY)
-
-
 class _Batch:
-    """The running state of the B loops and the per-sample figures of merit."""
+    """The running state of the B loops and the per-sample figures of merit.
+
+    While every sample runs (``full``) the arrays are used whole and replaced by the
+    step's results (no gather/scatter by index); once some stopped, the running samples
+    ``a`` are gathered and written back by index. The arithmetic is the same either way.
+    """
 
     def __init__(self, model: DiscreteModel, x0: np.ndarray, y0: np.ndarray, record: Sequence[int]) -> None:
         self.model = model
         self.n = x0.shape[1]
-        B = len(x0)
+        self.B = B = len(x0)
+        self._phi = model.phi  # the bound Φ, looked up once
+        self._AhT, self._BhT = model.linear.A_h.T, model.linear.B_h.T
         self.xi = np.concatenate([x0, y0], axis=1)
         self.xp = x0.copy()
-        self.z = model.phi(self.xi)
+        self.z = self._phi(self.xi)
         self.rel_max, self.res_max = np.zeros(B), np.zeros(B)
         self.done, self.exit_step = np.zeros(B, dtype=int), np.full(B, -1)
         self.status, self.reason = [COMPLETE] * B, [""] * B
@@ -162,37 +145,44 @@ class _Batch:
             if codes is not None:
                 self.chart_exit[i] = codes[j]
 
-    def stop_chart(self, idx: np.ndarray, why: np.ndarray, k: int, *, feedback: bool) -> None:
-        codes, texts = chart_exit_codes(why, feedback=feedback)
+    def stop_chart(self, idx: np.ndarray, code: np.ndarray, texts: np.ndarray, k: int) -> None:
+        """Stop the samples ``idx`` at step k at their chart exits (ChartExit codes, messages)."""
         errors = [
-            ChartError(t, state=self.xi[i].copy(), code=ChartExit(int(c)))
-            for i, t, c in zip(idx.tolist(), texts, codes.tolist(), strict=True)
+            ChartError(str(t), state=self.xi[i].copy(), code=ChartExit(int(c)))
+            for i, t, c in zip(idx.tolist(), texts.tolist(), code.tolist(), strict=True)
         ]
-        self.stop(idx, CHART_EXIT, errors, k, codes)
+        self.stop(idx, CHART_EXIT, errors, k, code)
 
     def phi(self, xi: np.ndarray) -> np.ndarray:
         """Φ of a batch; one sample through the one-point code (the same values, faster)."""
-        return self.model.phi(xi[0])[None, :] if len(xi) == 1 else self.model.phi(xi)
+        return self._phi(xi[0])[None, :] if len(xi) == 1 else self._phi(xi)
 
-    def commit(self, a: np.ndarray, k: int, v: np.ndarray, xi_next: np.ndarray, x_next: np.ndarray, reset: bool):
-        """Step k is complete for the samples ``a``: record it and move them on."""
-        n, lin = self.n, self.model.linear
+    def commit(self, a: np.ndarray, full: bool, k: int, v, xi_next, x_next, reset: bool) -> None:
+        """Step k is complete for the samples ``a`` (all of them if ``full``): record it
+        and move them on."""
+        n = self.n
         z_next = self.phi(xi_next)
-        res = np.abs(z_next - (self.z[a] @ lin.A_h.T + v @ lin.B_h.T)).max(axis=-1)
-        self.res_max[a] = np.maximum(self.res_max[a], res)
+        z_a = self.z if full else self.z[a]
+        res = np.abs(z_next - (z_a @ self._AhT + v @ self._BhT)).max(axis=-1)
         pred = xi_next[:, :n]
         rel = _norm(pred - x_next) / np.maximum(_norm(x_next), 1e-300)
-        self.rel_max[a] = np.maximum(self.rel_max[a], rel)
         z_raw = z_next
         if reset:
             xi_next = np.concatenate([x_next, xi_next[:, n:]], axis=1)
             z_next = self.phi(xi_next)
-        self.xi[a], self.xp[a], self.z[a] = xi_next, x_next, z_next
-        self.done[a] = k + 1
+        if full:
+            np.maximum(self.res_max, res, out=self.res_max)
+            np.maximum(self.rel_max, rel, out=self.rel_max)
+            self.xi, self.xp, self.z = xi_next, x_next, z_next  # fresh arrays of this step
+            self.done.fill(k + 1)
+        else:
+            self.res_max[a] = np.maximum(self.res_max[a], res)
+            self.rel_max[a] = np.maximum(self.rel_max[a], rel)
+            self.xi[a], self.xp[a], self.z[a] = xi_next, x_next, z_next
+            self.done[a] = k + 1
         for i, s in self.signals.items():
-            j = np.flatnonzero(a == i)
-            if j.size:
-                j = int(j[0])
+            j = i if full else _position(a, i)
+            if j is not None:
                 s.v.append(v[j].copy())
                 s.z_raw.append(z_raw[j].copy())
                 if reset:
@@ -205,50 +195,76 @@ class _Batch:
         return np.abs(flat - flat_ref[self.done])
 
 
+def _position(a: np.ndarray, i: int) -> int | None:
+    """The position of sample i among the running samples ``a``, or None."""
+    j = np.flatnonzero(a == i)
+    return int(j[0]) if j.size else None
+
+
 def _norm(d: np.ndarray) -> np.ndarray:
     """‖d‖₂ along the last axis (NumPy's ``linalg.norm`` formula, without its overhead)."""
     return np.sqrt(np.add.reduce(d * d, axis=-1))
 
 
-def _masked(masked: Callable, point: Callable, xi: np.ndarray, v: np.ndarray, width: int):
-    """(out, ok, why) of a model map for the batch (``masked``); a batch of one sample
-    through the model's one-point code (``point``, raising :class:`ChartError`): the same
-    values, without the batched code's overhead per call."""
+def _masked(masked: Callable, point: Callable, reasons: Callable, xi: np.ndarray, v: np.ndarray, width: int):
+    """(out, ok, code, texts) of a model map for the batch: ``masked`` gives (out, ok,
+    ChartExit code) and ``reasons`` the messages, computed only where a sample failed
+    (``texts`` is None where none did). A batch of one sample goes through the model's
+    one-point code (``point``, raising :class:`ChartError` with its code): the same values,
+    without the batched code's overhead per call."""
     if len(xi) != 1:
-        return masked(xi, v)
+        out, ok, code = masked(xi, v)
+        return out, ok, code, (None if ok.all() else reasons(code, xi, v))
     try:
         out = np.asarray(point(xi[0], v[0]), dtype=float).reshape(1, width)
     except ChartError as exc:
-        return np.full((1, width), np.nan), np.zeros(1, dtype=bool), np.array([exc.reason], dtype=object)
-    return out, np.ones(1, dtype=bool), np.array([""], dtype=object)
+        code = ChartExit.BOUNDARY if exc.code is None else exc.code
+        failed = np.zeros(1, dtype=bool)
+        return (
+            np.full((1, width), np.nan),
+            failed,
+            np.array([code], dtype=np.int8),
+            np.array([exc.reason], dtype=object),
+        )
+    return out, _ONE_OK, None, None
 
 
 def _step(batch: _Batch, plant: BatchPlant, controller: TrackingController, a: np.ndarray, k: int, spec: LoopSpec):
     """One sample interval for the running samples ``a``; returns those still running."""
     model, h = batch.model, batch.model.h
-    xi_a = batch.xi[a]
-    v = controller.output(k, batch.z[a])
-    u, ok, why = _masked(model.feedback_masked, model.feedback, xi_a, v, model.n_u)
-    if not ok.all():
-        batch.stop_chart(a[~ok], why[~ok], k, feedback=True)
-        a, xi_a, v, u = a[ok], xi_a[ok], v[ok], u[ok]
-    x_next, ok, errors = plant.advance_batch(batch.xp[a], u, k * h, h)
+    full = len(a) == batch.B
+    xi_a = batch.xi if full else batch.xi[a]
+    v = controller.output(k, batch.z if full else batch.z[a])
+    u, ok, code, why = _masked(model.feedback_masked, model.feedback, model.feedback_reasons, xi_a, v, model.n_u)
+    if why is not None:
+        batch.stop_chart(a[~ok], code[~ok], why[~ok], k)
+        a, xi_a, v, u, full = a[ok], xi_a[ok], v[ok], u[ok], False
+        if not a.size:
+            return a
+    x_next, ok, errors = plant.advance_batch(batch.xp if full else batch.xp[a], u, k * h, h)
     if not ok.all():
         batch.stop(a[~ok], PLANT_FAILURE, [e for e, good in zip(errors, ok.tolist(), strict=True) if not good], k)
-        a, xi_a, v, u, x_next = a[ok], xi_a[ok], v[ok], u[ok], x_next[ok]
-    xi_next, ok, why = _masked(model.step_masked, model.step, xi_a, v, model.n_xi)
-    if not ok.all():
-        batch.stop_chart(a[~ok], why[~ok], k, feedback=False)
-        a, xi_a, v, u, xi_next, x_next = a[ok], xi_a[ok], v[ok], u[ok], xi_next[ok], x_next[ok]
-    big = ~(np.abs(xi_next).max(axis=-1) <= MODEL_BLOW_UP)
-    if big.any():
+        a, xi_a, v, u, x_next, full = a[ok], xi_a[ok], v[ok], u[ok], x_next[ok], False
+        if not a.size:
+            return a
+    xi_next, ok, code, why = _masked(model.step_masked, model.step, model.step_reasons, xi_a, v, model.n_xi)
+    if why is not None:
+        batch.stop_chart(a[~ok], code[~ok], why[~ok], k)
+        a, v, u, xi_next, x_next, full = a[ok], v[ok], u[ok], xi_next[ok], x_next[ok], False
+        if not a.size:
+            return a
+    if not np.abs(xi_next).max() <= MODEL_BLOW_UP:  # NaN too; then sample by sample
+        big = ~(np.abs(xi_next).max(axis=-1) <= MODEL_BLOW_UP)
         why = f"the model state blew up (larger than {MODEL_BLOW_UP:g})"
         batch.stop(a[big], MODEL_BLOW_UP_STATUS, [ChartError(why, state=batch.xi[i].copy()) for i in a[big]], k)
-        a, v, u, xi_next, x_next = a[~big], v[~big], u[~big], xi_next[~big], x_next[~big]
-    for i, uj in zip(a.tolist(), u, strict=True):
-        if i in batch.signals:
-            batch.signals[i].u.append(uj.copy())
-    batch.commit(a, k, v, xi_next, x_next, bool(spec.reset_every) and (k + 1) % spec.reset_every == 0)
+        a, v, u, xi_next, x_next, full = a[~big], v[~big], u[~big], xi_next[~big], x_next[~big], False
+        if not a.size:
+            return a
+    for i, s in batch.signals.items():
+        j = i if full else _position(a, i)
+        if j is not None:
+            s.u.append(u[j].copy())
+    batch.commit(a, full, k, v, xi_next, x_next, bool(spec.reset_every) and (k + 1) % spec.reset_every == 0)
     return a
 
 
