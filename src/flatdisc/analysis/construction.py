@@ -29,6 +29,7 @@ from typing import Any
 import sympy as sp
 
 from .discrete import DiscreteSystem
+from .generic import independent_columns
 
 MAX_OPS = 3000
 
@@ -57,17 +58,6 @@ def _point(symbols, rng: random.Random) -> dict[sp.Symbol, sp.Rational]:
     return {s: sp.Rational(rng.randint(150, 900), 1000) for s in symbols}
 
 
-def _independent_columns(M: sp.Matrix, point: dict, rank: int) -> list[int]:
-    Mn = M.subs(point)
-    chosen: list[int] = []
-    for j in range(M.shape[1]):
-        if sp.Matrix.hstack(*[Mn[:, c] for c in chosen], Mn[:, j]).rank() > len(chosen):
-            chosen.append(j)
-        if len(chosen) == rank:
-            break
-    return chosen
-
-
 def _simplify(e: sp.Expr) -> sp.Expr:
     e = sp.cancel(sp.together(e))
     return sp.simplify(e) if sp.count_ops(e) < 200 else e
@@ -92,7 +82,7 @@ def distributions(system: DiscreteSystem, dims: Sequence[int], values: dict) -> 
         if sum(sp.count_ops(e) for e in cols) > MAX_OPS:
             return None
         cols = cols.applyfunc(_simplify)
-        keep = _independent_columns(cols, point, d)
+        keep = independent_columns(cols, point, d)
         if len(keep) != d:
             return None
         prev = sp.Matrix.hstack(*[cols[:, j] for j in keep])

@@ -134,6 +134,19 @@ def null_space(rows: np.ndarray, log: RankLog | None = None, backend: Backend | 
     return Vt[r:].T
 
 
+def independent_columns(M: sp.Matrix, point: Mapping[sp.Symbol, sp.Expr], rank: int) -> list[int]:
+    """The first columns of M, greedily from the left, that are linearly independent at
+    ``point`` (exact rank), stopping when ``rank`` of them are found."""
+    Mn = M.subs(point)
+    chosen: list[int] = []
+    for j in range(M.shape[1]):
+        if sp.Matrix.hstack(*[Mn[:, c] for c in chosen], Mn[:, j]).rank() > len(chosen):
+            chosen.append(j)
+        if len(chosen) == rank:
+            break
+    return chosen
+
+
 def random_rational(
     rng: random.Random, center: float = 0.0, spread: float = 0.5, *, positive: bool = False
 ) -> sp.Rational:

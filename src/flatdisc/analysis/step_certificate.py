@@ -27,6 +27,7 @@ from typing import Any
 import sympy as sp
 
 from .discrete import DiscreteSystem
+from .generic import independent_columns
 
 MAX_STATES = 4
 MAX_OPS = 600
@@ -58,14 +59,9 @@ def _generic_point(symbols, rng: random.Random) -> dict[sp.Symbol, sp.Rational]:
 
 
 def _pick_columns(M: sp.Matrix, count: int, point: dict) -> list[int] | None:
-    Mn = M.subs(point)
-    chosen: list[int] = []
-    for j in range(M.shape[1]):
-        if sp.Matrix.hstack(*[Mn[:, c] for c in chosen], Mn[:, j]).rank() > len(chosen):
-            chosen.append(j)
-        if len(chosen) == count:
-            return chosen
-    return None
+    """``count`` ≥ 1 columns of M independent at ``point``, or None where there are fewer."""
+    chosen = independent_columns(M, point, count)
+    return chosen if len(chosen) == count else None
 
 
 def _content(expr: sp.Expr, h: sp.Symbol) -> sp.Expr | None:
