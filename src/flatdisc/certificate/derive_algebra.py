@@ -46,6 +46,18 @@ _INVERSES: dict[type, Callable[[sp.Expr], sp.Expr]] = {
 }
 
 
+def _in_field(exprs, gens: list[sp.Symbol]):
+    """(K, element(s)): exprs (one expression or a list) in SymPy's sparse rational function
+    field K over QQ in the generators ``gens``; None where they are not rational over QQ."""
+    try:
+        K, elems = sfield(exprs, *gens)
+    except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
+        return None
+    if K.domain not in (sp.QQ, sp.ZZ):
+        return None
+    return K, elems
+
+
 class _Algebra:
     """Rational algebra in the states with sin θ, cos θ of state angles as symbols S, C.
 
@@ -209,25 +221,15 @@ class _Algebra:
         syms = set().union(*(e.free_symbols for e in exprs)) | set(extra)
         syms |= {x for p in self.pairs.values() if set(p) & syms for x in p}
         gens = self._gens(syms)
-        try:
-            K, elems = sfield(exprs, *gens)
-        except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
-            return None
-        if K.domain not in (sp.QQ, sp.ZZ):
-            return None
-        return K, elems, gens, masks
+        got = _in_field(exprs, gens)
+        return None if got is None else (*got, gens, masks)
 
     def _reduce_field(self, expr: sp.Expr) -> sp.Expr | None:
         """reduce() in SymPy's sparse rational function field over QQ (much faster than on
         expression trees); None when expr is not a rational function over QQ."""
         gens = self._gens(expr.free_symbols)
-        try:
-            K, f = sfield(expr, *gens)
-        except (sp.PolynomialError, sp.polys.polyerrors.PolificationFailed, ValueError):
-            return None
-        if K.domain not in (sp.QQ, sp.ZZ):
-            return None
-        return self._normal(f, gens)
+        got = _in_field(expr, gens)
+        return None if got is None else self._normal(got[1], gens)
 
     def _normal(self, f, gens: list[sp.Symbol]) -> sp.Expr:
         """The normal form of a field element: numerator and denominator reduced modulo the
