@@ -58,7 +58,9 @@ def reference():
     return zref, vref
 
 
-def main():
+def closed_loop(advance):
+    """The discrete controller around a plant: ``advance(xp, u, k)`` integrates the plant
+    over [k h, (k + 1) h] with u held; (seconds of the loop, final tracking error)."""
     zref, vref = reference()
     start = time.perf_counter()
     xi = np.array([0.5, 0.2, 0.1, 0.2, 0.0])
@@ -67,13 +69,20 @@ def main():
         z = phi(xi)
         v = vref[k] + K @ (z - zref[k])
         u = psi(xi, v)
-        sol = solve_ivp(lambda _t, x, u=u: f(x, u), (k * h, (k + 1) * h), xp, rtol=1e-10, atol=1e-12)
-        xp = sol.y[:, -1]
+        xp = advance(xp, u, k)
         xi = phi_inv(A_h @ z + B_h @ v)
         if (k + 1) % reset == 0:
             xi[:4] = xp
     loop = time.perf_counter() - start
     err = np.abs([xp[0] - xp[1] ** 2 - zref[N, 0], xp[3] - zref[N, 3]])
+    return loop, err
+
+
+def main():
+    def advance(xp, u, k):
+        return solve_ivp(lambda _t, x: f(x, u), (k * h, (k + 1) * h), xp, rtol=1e-10, atol=1e-12).y[:, -1]
+
+    loop, err = closed_loop(advance)
     print(json.dumps({"loop_seconds": loop, "tracking_error_final": err.tolist()}))
 
 
