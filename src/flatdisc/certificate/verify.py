@@ -31,7 +31,7 @@ from .algebraize import Algebraizer
 from .chart_boundary import chart_boundary
 from .linear import FlatStructure, flat_structure
 from .rational_points import random_point, variety_point
-from .zero_test import ZeroTest, _plain_rational, test_zero
+from .zero_test import ZeroTest, readable, test_zero
 
 
 @dataclass(frozen=True)
@@ -324,7 +324,7 @@ def verify(
             else:
                 ok = test_zero(b - c, seed=seed + i) if c is not b else ZeroTest(True, "symbolic", c)
             if not ok.zero:
-                bad_B.append(f"{_component(i, phi[i])}: ∂(dz{i + 1}/dt)/∂{vj} = {_show(b)} is not constant")
+                bad_B.append(f"{_component(i, phi[i])}: ∂(dz{i + 1}/dt)/∂{vj} = {readable(b)} is not constant")
             else:
                 methods.append(ok.method)
             row.append(c)
@@ -345,7 +345,7 @@ def verify(
     for i, (rest, a) in enumerate(zip(rests, fits, strict=True)):
         if a is None:
             failures.append(
-                f"{_component(i, phi[i])}: dz{i + 1}/dt − (Bv){i + 1} = {_show(rest)} "
+                f"{_component(i, phi[i])}: dz{i + 1}/dt − (Bv){i + 1} = {readable(rest)} "
                 "is not a constant linear combination of the coordinates"
             )
             A_rows.append([sp.Integer(0)] * len(phi))
@@ -390,13 +390,3 @@ def verify(
         chart_boundary=boundary,
         method=_method(methods),
     )
-
-
-def _show(e: sp.Expr) -> str:
-    """A short readable form of an expression for an error message."""
-    try:
-        if sp.count_ops(e) < 150 and _plain_rational(e):
-            return sp.sstr(sp.factor(sp.cancel(sp.together(e))))
-    except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
-        pass
-    return sp.sstr(e)

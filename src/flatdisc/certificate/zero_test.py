@@ -155,6 +155,17 @@ def _display(expr: sp.Expr) -> sp.Expr:
     return expr
 
 
+def readable(e: sp.Expr) -> str:
+    """A short readable form of an expression for an error message: the cancelled,
+    factored rational function when it is small and plainly rational, else as it is."""
+    try:
+        if sp.count_ops(e) < 150 and _plain_rational(e):
+            return sp.sstr(sp.factor(sp.cancel(sp.together(e))))
+    except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
+        pass
+    return sp.sstr(e)
+
+
 def _plain_rational(expr: sp.Expr) -> bool:
     """Only +, ×, integer powers, symbols and rationals (sin/cos allowed as generators)."""
     for node in sp.preorder_traversal(expr):
