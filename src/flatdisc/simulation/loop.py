@@ -127,6 +127,10 @@ class _Batch:
         self.chart_exit = np.full(B, int(ChartExit.OK), dtype=np.int8)
         self.errors: dict[int, LocatedError] = {}
         self.signals = {int(i): Signals() for i in record}
+        # one recorded sample (``flatdisc run``): its figures of merit are computed once from
+        # its signals at the end (:meth:`merits_from_signals`), not at every step. (Only for
+        # B = 1: a step of B > 1 samples multiplies (B, ·) matrices, whose rounding may differ.)
+        self.deferred = B == 1 and set(self.signals) == {0}
         for i, s in self.signals.items():
             self._record_state(s, self.xi[i, : self.n], i)
 
@@ -162,22 +166,24 @@ class _Batch:
         and move them on."""
         n = self.n
         z_next = self.phi(xi_next)
-        z_a = self.z if full else self.z[a]
-        res = np.abs(z_next - (z_a @ self._AhT + v @ self._BhT)).max(axis=-1)
         pred = xi_next[:, :n]
-        rel = _norm(pred - x_next) / np.maximum(_norm(x_next), 1e-300)
+        if not self.deferred:
+            z_a = self.z if full else self.z[a]
+            res, rel = self._merits(z_a, v, z_next, pred, x_next)
+            if full:
+                np.maximum(self.res_max, res, out=self.res_max)
+                np.maximum(self.rel_max, rel, out=self.rel_max)
+            else:
+                self.res_max[a] = np.maximum(self.res_max[a], res)
+                self.rel_max[a] = np.maximum(self.rel_max[a], rel)
         z_raw = z_next
         if reset:
             xi_next = np.concatenate([x_next, xi_next[:, n:]], axis=1)
             z_next = self.phi(xi_next)
         if full:
-            np.maximum(self.res_max, res, out=self.res_max)
-            np.maximum(self.rel_max, rel, out=self.rel_max)
             self.xi, self.xp, self.z = xi_next, x_next, z_next  # fresh arrays of this step
             self.done.fill(k + 1)
         else:
-            self.res_max[a] = np.maximum(self.res_max[a], res)
-            self.rel_max[a] = np.maximum(self.rel_max[a], rel)
             self.xi[a], self.xp[a], self.z[a] = xi_next, x_next, z_next
             self.done[a] = k + 1
         for i, s in self.signals.items():
@@ -189,10 +195,38 @@ class _Batch:
                     s.resets.append(k + 1)
                 self._record_state(s, pred[j], i)
 
+    def _merits(self, z, v, z_next, pred, x_next) -> tuple[np.ndarray, np.ndarray]:
+        """Per sample of one step: the flatness residual ‖Φ(ξ[k+1]) − (A_hz[k] + B_hv[k])‖∞
+        and the relative model error ‖x[k+1] − x((k+1)h)‖/‖x((k+1)h)‖ (arrays (…, B, ·))."""
+        res = np.abs(z_next - (z @ self._AhT + v @ self._BhT)).max(axis=-1)
+        return res, _norm(pred - x_next) / np.maximum(_norm(x_next), 1e-300)
+
+    def merits_from_signals(self) -> None:
+        """The maxima over the steps of :meth:`_merits` of the recorded samples of a batch of
+        one, from their signals: the steps stacked as (K, 1, ·), so each step is the same
+        (1, ·) arithmetic as at the step (the same values, bit for bit), done in one call."""
+        n, nxi = self.n, self.model.n_xi
+        for i, s in self.signals.items():
+            k = len(s.v)
+            if not k:
+                continue
+            z, z_raw = _steps(s.z[:k], nxi), _steps(s.z_raw, nxi)
+            v = _steps(s.v, len(s.v[0]))
+            pred, x_next = _steps(s.x_model[1:], n), _steps(s.x_plant[1:], n)
+            res, rel = self._merits(z, v, z_raw, pred, x_next)
+            self.res_max[i] = np.maximum.reduce(res[:, 0], initial=0.0)
+            self.rel_max[i] = np.maximum.reduce(rel[:, 0], initial=0.0)
+
     def tracking_error_final(self, flat_ref: np.ndarray) -> np.ndarray:
         """|φ(x(t), y[k]) − φ*(t)| at the last sample k = steps completed of each sample."""
         flat = self.model.flat_outputs(np.concatenate([self.xp, self.xi[:, self.n :]], axis=1))
         return np.abs(flat - flat_ref[self.done])
+
+
+def _steps(rows: list, width: int) -> np.ndarray:
+    """Rows of a signal as a C-contiguous (K, 1, width) stack: each [k] a (1, width) array
+    laid out as the step's own."""
+    return np.array(rows, dtype=float).reshape(len(rows), 1, width)
 
 
 def _position(a: np.ndarray, i: int) -> int | None:
@@ -293,6 +327,8 @@ def closed_loop(
             break
         if progress is not None:
             progress(k + 1)
+    if batch.deferred:
+        batch.merits_from_signals()
     return LoopResult(
         x0=x0,
         y0=y0,
