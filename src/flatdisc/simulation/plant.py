@@ -11,6 +11,8 @@ from ..errors import PlantError
 from ..model.system import ContinuousSystem
 
 BLOW_UP = 1e8
+_ONE_OK = np.ones(1, dtype=bool)  # ``ok`` of a batch of one sample that advanced (read-only)
+_ONE_OK.setflags(write=False)
 
 
 class Plant:
@@ -35,6 +37,11 @@ class Plant:
         """(x(t0 + h), ok, errors) for a batch (B, n) of states under inputs (B, m), one
         :meth:`advance` per sample in order (the step-size warm start carries over from
         one sample to the next); a failed sample holds NaN and its :class:`PlantError`."""
+        if len(x) == 1:  # one sample (``flatdisc run``): the same call, without the batch's arrays
+            try:
+                return self.advance(x[0], u[0], t0, t0 + h).reshape(1, -1).copy(), _ONE_OK, [None]
+            except PlantError as exc:
+                return np.full(np.shape(x), np.nan), np.zeros(1, dtype=bool), [exc]
         out = np.full(np.shape(x), np.nan)
         ok = np.ones(len(out), dtype=bool)
         errors: list[PlantError | None] = [None] * len(out)
