@@ -47,7 +47,9 @@ def test_catalog_verdicts(case):
     p = problem(name)
     test = forward_flatness(discretize_problem(p, scheme, system=system))
     assert (test.flat, test.static_feedback_linearizable) == EXPECTED[case]
-    n = len(p.system.states) + (len(p.certificate.compensator_states) if scheme == "flat" or system == "extended" else 0)
+    n = len(p.system.states) + (
+        len(p.certificate.compensator_states) if scheme == "flat" or system == "extended" else 0
+    )
     if test.flat:
         assert test.dimensions[-1] == n
     else:
