@@ -26,6 +26,8 @@ def histogram_png(result: SweepResult, name: str, dpi: int = 150) -> bytes:
     ]
 
     def draw(fig: Figure) -> None:
+        from matplotlib.ticker import MaxNLocator  # matplotlib only when a figure is drawn
+
         axes = fig.subplots(1, 2)
         for ax, (vals, label) in zip(axes, data, strict=True):
             vals = vals[vals > 0]
@@ -33,8 +35,14 @@ def histogram_png(result: SweepResult, name: str, dpi: int = 150) -> bytes:
                 lo, hi = np.log10(vals.min()), np.log10(vals.max())
                 if hi - lo < 1e-9:
                     lo, hi = lo - 0.5, hi + 0.5
-                ax.hist(vals, bins=np.logspace(lo, hi, 30), color="C0")
-                ax.set_xscale("log")
+                if hi - lo >= 1:
+                    ax.hist(vals, bins=np.logspace(lo, hi, 30), color="C0")
+                    ax.set_xscale("log")
+                else:  # under a decade a log axis labels its crowded minor ticks: linear, scaled by 10^e
+                    e = int(np.floor(hi))
+                    ax.hist(vals / 10.0**e, bins=30, color="C0")
+                    ax.xaxis.set_major_locator(MaxNLocator(5))
+                    label = rf"{label} [$\times 10^{{{e}}}$]"
             else:
                 ax.text(0.5, 0.5, "no complete samples", ha="center", va="center", transform=ax.transAxes)
             ax.set_xlabel(label)
