@@ -18,6 +18,7 @@ the linear pair (A_h, B_h) the controller plans with.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -236,6 +237,21 @@ class DiscreteModel:
     def discrete_flat_outputs(self, xi: np.ndarray) -> np.ndarray:
         """The flat outputs L_h·Φ(ξ) of the discrete system."""
         return self.phi(xi) @ self.linear.structure.L.T
+
+    # -- python-control ----------------------------------------------------------------
+    def to_control(self, *, name: str | None = None) -> Any:
+        """This model as a discrete-time ``control.NonlinearIOSystem`` (``dt = h``):
+        ξ[k+1] = S_h(ξ[k], v[k]) (F_h for the lifted scheme), outputs ``eta1 …`` the
+        discrete flat outputs L_h·Φ(ξ[k]); states named as ξ, inputs as v. See
+        :mod:`flatdisc.scheme.interop` (python-control is imported on call)."""
+        from .interop import nonlinear_system
+
+        return nonlinear_system(self, name=name)
+
+    def linear_system(self, *, name: str | None = None) -> Any:
+        """``control.ss(A_h, B_h, L_h, 0, dt=h)``: the linear pair in z = Φ(ξ), states
+        ``z1 …``, inputs named as v, outputs ``eta1 …`` = L_h z (python-control on call)."""
+        return self.linear.to_control(inputs=[str(s) for s in self.certificate.v], name=name)
 
     # -- dynamics ----------------------------------------------------------------------
     def F(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ computed, not assumed: they are the chain heads only for α = 0.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -45,6 +46,13 @@ class LinearScheme:
     def step(self, z: np.ndarray, v: np.ndarray) -> np.ndarray:
         """z⁺ = A_h z + B_h v on a batch (…, n)."""
         return z @ self.A_h.T + v @ self.B_h.T
+
+    def to_control(self, *, inputs: list[str] | None = None, name: str | None = None) -> Any:
+        """``control.ss(A_h, B_h, L_h, 0, dt=h)`` (outputs ``eta1 …`` = the discrete flat
+        outputs L_h z; inputs ``v1 …`` unless named). python-control is imported on call."""
+        from .interop import linear_system
+
+        return linear_system(self, inputs=inputs, name=name)
 
 
 def check_step(h: object) -> float:
