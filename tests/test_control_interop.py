@@ -114,3 +114,16 @@ def test_importing_flatdisc_does_not_import_control():
     code = "import sys, flatdisc; print('control' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_readme_interop_example_runs(monkeypatch):
+    """README's "python-control interop" example (a plain block, not a doctest) runs and its asserts hold."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    section = readme[readme.index("### python-control interop") :]
+    block = re.search(r"```py\n(.*?)```", section, re.S).group(1)
+    monkeypatch.chdir(root)
+    exec(compile(block, "README.md[python-control interop]", "exec"), {})
