@@ -18,6 +18,7 @@ from ..config import Problem, load
 from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
 from ..control.reference import DiscreteReference, discrete_reference
 from ..errors import ChartError, ConfigError
+from ..figures.labels import reset_text, scheme_name
 from ..figures.run import figure_png
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
@@ -226,7 +227,7 @@ def write_outputs(exp: Experiment, out_dir: Path) -> dict[str, Any]:
     # render everything first, then write: an error while rendering leaves no new files
     png = figure_png(
         exp.result,
-        title=f"{p.name}: {exp.problem.map!r}, h = {p.h} s, reset every {p.simulation.reset_every}",
+        title=f"{p.name}: {scheme_name(p.map)}, h = {p.h:g} s, {reset_text(p.simulation.reset_every, p.h)}",
         state_names=[sp.latex(s) for s in p.system.states],
         input_names=[sp.latex(s) for s in p.system.inputs],
         flat_names=[sp.latex(e) for e in exp.certificate.flat_outputs],
