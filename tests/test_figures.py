@@ -108,3 +108,30 @@ def test_run_figure_title_and_one_axis_per_unit_group(seed_problem, monkeypatch,
     monkeypatch.setattr(experiment, "figure_png", capture_title)
     experiment.write_outputs(exp, tmp_path)
     assert not _repr_like(captured["title"]) and "every 0" not in captured["title"]
+
+
+def test_convergence_marks_errors_at_the_reference_accuracy_hollow(monkeypatch):
+    """A fourth-order curve whose finest error is within the floor factor of the exact
+    scheme's error: that point (and only it) is drawn hollow, as not fitted."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from flatdisc.figures import comparison
+
+    figs = []
+
+    def capture(draw, *, figsize, dpi=200, rc=None):
+        fig = Figure(figsize=figsize, layout="constrained")
+        FigureCanvasAgg(fig)
+        draw(fig)
+        figs.append(fig)
+        return b""
+
+    monkeypatch.setattr(comparison, "render_png", capture)
+    h = [0.1, 0.05, 0.025]
+    floors = [(x, 1e-15) for x in h]
+    rk4 = [(x, max(x**4, 2e-15)) for x in h]  # 1e-4, 6.25e-6, 3.9e-7: none at the floor
+    noisy = [(0.1, 1e-4), (0.05, 6.25e-6), (0.025, 2e-15)]
+    comparison.convergence_png([("exact", floors), ("rk4", rk4), ("noisy", noisy)], "t", floors=floors)
+    hollow = [ln for ln in figs[0].axes[0].lines if ln.get_marker() == "o" and ln.get_markerfacecolor() == "none"]
+    assert len(hollow) == 1 and list(hollow[0].get_xdata()) == [0.025]

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         "horizon": problem.simulation.horizon,
         "seconds": process_seconds(t0),  # the whole command's, start-up included
     }
-    flat_names = [sp.sstr(e) for e in vc.flat_outputs]
+    flat_names = [sp.latex(e) for e in vc.flat_outputs]
     data = write_comparison(args.out, problem.name, results, meta, flat_names)
     if args.json:
         sys.stdout.write(json_text(data))

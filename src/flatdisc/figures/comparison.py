@@ -1,6 +1,6 @@
 """The figures of ``flatdisc compare``: ``convergence.png`` (global error against h on
 log-log axes, with reference slopes 1, 2, 4) and ``tracking.png`` (tracking error of each
-flat output over time, one curve per scheme)."""
+flat output over time, one curve per scheme). Legends sit outside the axes."""
 
 from __future__ import annotations
 
@@ -15,53 +15,107 @@ from .render import render_png
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 1)))
+"""Line styles cycled with the colours: schemes whose curves coincide stay distinguishable."""
 
-def convergence_png(curves: Sequence[tuple[str, Sequence[tuple[float, float | None]]]], title: str) -> bytes:
+
+def convergence_png(
+    curves: Sequence[tuple[str, Sequence[tuple[float, float | None]]]],
+    title: str,
+    *,
+    floors: Sequence[tuple[float, float | None]] | None = None,
+    floor_factor: float = 3.0,
+) -> bytes:
     """One curve per (label, [(h, error), …]); points with no or zero error are left out;
-    dotted/dashed reference lines of slope 1, 2, 4 through 10⁻³ at the largest h."""
+    dotted/dashed reference lines of slope 1, 2, 4 through 10⁻³ at the largest h. With
+    ``floors`` (the reference's accuracy at each h: the exact scheme's errors), a point
+    within ``floor_factor`` of it is drawn hollow: it is rounding, not the method's order,
+    and was left out of the fitted order."""
+    from matplotlib.lines import Line2D
     from matplotlib.ticker import FixedLocator, NullLocator
+
+    floor = {h: f for h, f in (floors or []) if f is not None}
 
     def draw(fig: Figure) -> None:
         ax = fig.subplots()
         hs_all: set[float] = set()
-        for label, errors in curves:
+        any_hollow = False
+        for j, (label, errors) in enumerate(curves):
             pts = [(h, e) for h, e in errors if e is not None and e > 0]
             if not pts:
                 continue
             hs, errs = np.array(pts).T
             hs_all.update(hs)
-            ax.loglog(hs, errs, "o-", ms=3, label=label)
+            (line,) = ax.loglog(hs, errs, ls=_STYLES[j % len(_STYLES)], label=label)
+            at_floor = np.array([h in floor and e <= floor_factor * floor[h] for h, e in pts])
+            if errors is floors:  # the reference's own curve
+                at_floor[:] = False
+            c = line.get_color()
+            ax.loglog(hs[~at_floor], errs[~at_floor], "o", ms=3, color=c)
+            if at_floor.any():
+                any_hollow = True
+                ax.loglog(hs[at_floor], errs[at_floor], "o", ms=3, mfc="none", color=c)
         if hs_all:
             h = np.array(sorted(hs_all))
             for p, ls in ((1, ":"), (2, "--"), (4, "-.")):
-                ax.loglog(h, 1e-3 * (h / h[-1]) ** p, ls, color="0.5", lw=0.8, label=f"slope {p}")
+                ax.loglog(h, 1e-3 * (h / h[-1]) ** p, ls, color="0.6", lw=0.7, label=f"slope {p}")
             ax.xaxis.set_major_locator(FixedLocator(h))
             ax.xaxis.set_minor_locator(NullLocator())
             ax.set_xticklabels([f"{x:g}" for x in h])
+        handles = ax.get_legend_handles_labels()[0]
+        if any_hollow:
+            handles.append(
+                Line2D(
+                    [],
+                    [],
+                    ls="",
+                    marker="o",
+                    ms=3,
+                    mfc="none",
+                    color="k",
+                    label="at the reference's accuracy\n(not fitted)",
+                )
+            )
         ax.set_xlabel("step $h$ [s]")
         ax.set_ylabel(r"global error $\max_k \|\xi_k - \xi(kh)\|_\infty$")
         ax.set_title(title)
-        ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.0, 0.5))
+        ax.legend(
+            handles=handles,
+            fontsize=6,
+            loc="center left",
+            bbox_to_anchor=(1.02, 0.5),
+            title="scheme (fitted order, theory)",
+            title_fontsize=6,
+        )
 
-    return render_png(draw, figsize=(4.6, 3.4))
+    return render_png(draw, figsize=(6.0, 3.4))
+
+
+def _tex(latex: str) -> str:
+    from .run import _tex as tex
+
+    return tex(latex)
 
 
 def tracking_png(runs: Sequence[tuple[str, ClosedLoopResult | None]], flat_names: Sequence[str], title: str) -> bytes:
-    """|φᵢ(t) − φᵢ*(t)| on a log scale, one panel per flat output, one curve per (label, run);
-    a run that is None is left out."""
+    """|φᵢ(t) − φᵢ*(t)| on a log scale, one panel per flat output (``flat_names``: LaTeX),
+    one curve per (label, run), one shared legend below the panels; a run that is None is
+    left out."""
     m = len(flat_names)
 
     def draw(fig: Figure) -> None:
-        axes = fig.subplots(1, m, squeeze=False)
+        axes = fig.subplots(1, m, squeeze=False, sharex=True)
         for i, ax in enumerate(axes[0]):
-            for label, out in runs:
+            for j, (label, out) in enumerate(runs):
                 if out is None:
                     continue
                 err = np.maximum(np.abs(out.flat_plant[:, i] - out.flat_ref[:, i]), 1e-17)
-                ax.semilogy(out.t, err, label=label)
+                ax.semilogy(out.t, err, ls=_STYLES[j % len(_STYLES)], label=label)
             ax.set_xlabel("time $t$ [s]")
             ax.set_ylabel(rf"$|\varphi_{i + 1} - \varphi^*_{i + 1}|$")
-            ax.set_title(f"{title}: {flat_names[i]}")
-            ax.legend(fontsize=6)
+            ax.set_title(rf"$\varphi_{i + 1}$ = {_tex(flat_names[i])}")
+        handles, labels = axes[0][0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(3, max(1, len(labels))), fontsize=6)
+        fig.suptitle(f"{title}: tracking error of the flat outputs")
 
-    return render_png(draw, figsize=(3.5 * m, 2.8))
+    return render_png(draw, figsize=(max(3.6 * m, 5.0), 3.2))

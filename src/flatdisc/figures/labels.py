@@ -47,3 +47,20 @@ def unit_groups(units: Sequence[str] | None, count: int) -> list[tuple[str, list
     for i in range(count):
         groups.setdefault(units[i] if i < len(units) else "", []).append(i)
     return list(groups.items())
+
+
+COMPARE_SCHEMES = {
+    "flat-alpha-0": "flat, explicit Euler (α = 0)",
+    "flat-alpha-0.5": "flat, midpoint (α = ½)",
+    "flat-alpha-1": "flat, implicit Euler (α = 1)",
+    "flat-exact": "flat, exact zero-order hold",
+    "euler": "explicit Euler of ξ' = F(ξ, v)",
+    "rk4": "RK4 of ξ' = F(ξ, v)",
+}
+"""`flatdisc compare`'s scheme ids as a reader names them: the lifted flatness-preserving
+schemes ("flat, …") and the classical integrators of the extended system."""
+
+
+def compare_scheme_name(scheme: str) -> str:
+    """The readable name of a `flatdisc compare` scheme id (the id itself if unknown)."""
+    return COMPARE_SCHEMES.get(scheme, scheme)

@@ -7,8 +7,9 @@ from pathlib import Path
 from typing import Any
 
 from ..figures.comparison import convergence_png, tracking_png
+from ..figures.labels import compare_scheme_name
 from ..io.files import csv_text, json_text, write_files
-from .compare import SchemeResult, exact_to_tolerance
+from .compare import FLOOR_FACTOR, SchemeResult, exact_to_tolerance
 
 
 def comparison_json(name: str, results: dict[str, SchemeResult], meta: dict[str, Any]) -> dict[str, Any]:
@@ -84,8 +85,14 @@ def write_comparison(
     data = comparison_json(name, results, meta)
     text = json_text(data)
     table = comparison_csv(results)
-    curves = [(f"{r.scheme} ({_order_text(r.order, r.errors)})", r.errors) for r in results.values()]
-    conv = convergence_png(curves, f"{name}: global error on [0, T]")
-    track = tracking_png([(r.scheme, r.tracking) for r in results.values()], flat_names, name)
+    curves = [
+        (f"{compare_scheme_name(r.scheme)} ({_order_text(r.order, r.errors)}, {r.expected_order or 'exact'})", r.errors)
+        for r in results.values()
+    ]
+    exact = results.get("flat-exact")
+    conv = convergence_png(
+        curves, f"{name}: global error on [0, T]", floors=None if exact is None else exact.errors, floor_factor=FLOOR_FACTOR
+    )
+    track = tracking_png([(compare_scheme_name(r.scheme), r.tracking) for r in results.values()], flat_names, name)
     write_files(out_dir, {"compare.csv": table, "convergence.png": conv, "tracking.png": track, "compare.json": text})
     return data
