@@ -242,3 +242,21 @@ def test_expression_without_a_c99_form_is_a_config_error():
     assert abs(model.jacobian(np.array([0.3, 0.2]))[1, 0] - float(slope)) <= 1e-12 * abs(float(slope))
     with pytest.raises(fd.ConfigError, match="cannot be written in C99"):
         c_sources(model)
+
+
+def test_header_names_the_map_in_words_not_its_repr(tmp_path):
+    """The C header comment says which scheme it is, in ASCII words, never a Python repr."""
+    import flatdisc as fd
+    from flatdisc.examples_path import bundled_example
+    from flatdisc.export.c import write_c
+    from flatdisc.maps.names import ascii_scheme_name
+
+    problem = fd.load(bundled_example("seed"))
+    vc = fd.verify(problem.system, problem.certificate)
+    for dmap in (fd.Alpha(0.5), fd.Exact()):
+        model = fd.discretize(vc, dmap, h=0.05)
+        paths = write_c(model, tmp_path / type(dmap).__name__)
+        header = next(p for p in paths if str(p).endswith(".h")).read_text()
+        assert ascii_scheme_name(dmap) in header
+        assert repr(dmap) not in header
+        assert header.isascii()

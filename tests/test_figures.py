@@ -41,8 +41,9 @@ def _repr_like(text: str) -> bool:
 
 
 def test_scheme_and_reset_names_are_readable():
-    from flatdisc.figures.labels import reset_text, scheme_name
+    from flatdisc.figures.labels import reset_text
     from flatdisc.maps import Alpha, Exact
+    from flatdisc.maps.names import scheme_name
 
     names = [scheme_name(m) for m in (Alpha(0.0), Alpha(0.5), Alpha(1.0), Alpha(0.3), Exact())]
     assert not any(_repr_like(n) for n in names)

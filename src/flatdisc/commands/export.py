@@ -11,6 +11,7 @@ from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
 from ..errors import ConfigError
 from ..examples_path import bundled_example
 from ..export.c import write_c
+from ..maps.names import scheme_name
 from ..scheme.lifted import discretize
 from .options import output_folder
 
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     paths = write_c(model, args.out, K=K, title=problem.name)
     control = "with the tracking gain K" if K is not None else "without a controller ([controller] absent)"
     print(
-        f"{problem.name}: C99 model of {model.map!r}, h = {model.h} s, inverse {model.inverse.method}, {control}\n"
+        f"{problem.name}: C99 model, {scheme_name(model.map)} on the linear side, h = {model.h} s, inverse {model.inverse.method}, {control}\n"
         f"  FLATDISC_NXI = {model.n_xi}, FLATDISC_NV = {model.n_v}, FLATDISC_NU = {model.n_u}\n"
         f"  wrote {', '.join(str(p) for p in paths)}  (compile: cc -std=c99 -O2 -c flatdisc_model.c; link -lm)"
     )

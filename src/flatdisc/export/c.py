@@ -49,6 +49,7 @@ import sympy as sp
 
 from ..chart_exit import ChartExit
 from ..io.files import write_files
+from ..maps.names import ascii_scheme_name
 from ..scheme import tolerances as tol
 from ..scheme.lifted import DiscreteModel, _linear_text
 from .c_printer import Body, array_syms, comment, matrix_literal, template
@@ -83,7 +84,7 @@ def _header(model: DiscreteModel, has_control: bool, title: str) -> str:
         f"states x = ({', '.join(map(str, vc.system.states))}), compensator y = "
         f"({', '.join(map(str, vc.certificate.compensator_states))}), xi = (x, y)",
         f"new inputs v = ({', '.join(map(str, vc.v))}), inputs u = ({', '.join(map(str, vc.system.inputs))})",
-        f"map: {model.map!r}, h = {model.h!r} s, inverse of phi: {model.inverse.method}",
+        f"map: {ascii_scheme_name(model.map)}, h = {model.h!r} s, inverse of phi: {model.inverse.method}",
         "z = phi(xi) = (" + ", ".join(sp.sstr(e) for e in model.phi_fn.exprs) + ")",
         "flat outputs: " + ", ".join(sp.sstr(e) for e in vc.flat_outputs),
         "chart boundary: " + (", ".join(f"{sp.sstr(e)} = 0" for e in vc.chart_boundary) or "none"),

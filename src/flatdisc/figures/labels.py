@@ -1,32 +1,9 @@
-"""Readable names for figure titles and printouts: the discretization map (never its Python
-repr) and the model-reset schedule of a closed-loop run."""
+"""Readable labels for figure titles and printouts: the model-reset schedule of a closed-loop
+run, unit groups, the comparison's scheme ids (map names: :mod:`flatdisc.maps.names`)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from fractions import Fraction
-
-from ..maps import Alpha, DiscretizationMap, Exact
-
-_ALPHA_NAMES = {0.0: "explicit Euler (α = 0)", 0.5: "midpoint (α = ½)", 1.0: "implicit Euler (α = 1)"}
-
-
-def scheme_name(dmap: DiscretizationMap) -> str:
-    """The map as a reader of a control paper names it: α = 0, ½, 1 are explicit Euler,
-    the midpoint rule and implicit Euler; other α are "α = 0.3" (a fraction such as 1/3 where the decimals do not end); the exact map is the
-    exact zero-order-hold discretization; a user-given D' is a "custom map"."""
-    if isinstance(dmap, Alpha):
-        a = float(dmap.alpha)
-        if a in _ALPHA_NAMES:
-            return _ALPHA_NAMES[a]
-        text = f"{a:g}"
-        frac = Fraction(a).limit_denominator(12)
-        if len(text) > 6 and abs(float(frac) - a) < 1e-12:  # 1/3, not 0.333333
-            text = f"{frac.numerator}/{frac.denominator}"
-        return f"α = {text}"
-    if isinstance(dmap, Exact):
-        return "exact zero-order hold"
-    return f"{dmap.name} map"
 
 
 def reset_text(reset_every: int, h: float) -> str:

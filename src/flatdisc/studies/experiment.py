@@ -18,10 +18,11 @@ from ..config import Problem, load
 from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
 from ..control.reference import DiscreteReference, discrete_reference
 from ..errors import ChartError, ConfigError
-from ..figures.labels import reset_text, scheme_name
+from ..figures.labels import reset_text
 from ..figures.run import figure_png
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
+from ..maps.names import scheme_name
 from ..scheme.lifted import DiscreteModel, discretize
 from ..simulation.closed_loop import ClosedLoopResult, check_initial_state, simulate, tracking_verdict
 from ..simulation.plant import Plant
