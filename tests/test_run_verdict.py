@@ -17,14 +17,10 @@ from flatdisc.chart_exit import ChartExit
 from flatdisc.cli import bundled_example
 from flatdisc.errors import ChartError, ConfigError, InverseError
 from flatdisc.examples_path import bundled_example as example_path
-from flatdisc.simulation.closed_loop import (
-    ChartBoundary,
-    ClosedLoopResult,
-    check_initial_state,
-    simulate,
-    tracking_verdict,
-)
+from flatdisc.simulation.chart_diagnosis import ChartBoundary, check_initial_state
+from flatdisc.simulation.closed_loop import ClosedLoopResult, simulate
 from flatdisc.simulation.plant import Plant
+from flatdisc.simulation.verdict import tracking_verdict
 from flatdisc.studies.experiment import prepare, run_experiment, summary
 
 SEED = bundled_example("seed").read_text()

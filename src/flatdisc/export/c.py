@@ -51,7 +51,8 @@ from ..chart_exit import ChartExit
 from ..io.files import write_files
 from ..maps.names import ascii_scheme_name
 from ..scheme import tolerances as tol
-from ..scheme.lifted import DiscreteModel, _linear_text
+from ..scheme.kernel import linear_text
+from ..scheme.lifted import DiscreteModel
 from .c_printer import Body, array_syms, comment, matrix_literal, template
 
 C_FILES = ("flatdisc_model.h", "flatdisc_model.c")
@@ -238,9 +239,7 @@ def emit_newton_inverse(n: int, *, newton_tol: float = tol.NEWTON_TOL, maxiter: 
 def emit_step(model: DiscreteModel) -> list[str]:
     """``flatdisc_step``: ξ⁺ = Φ⁻¹(A_h Φ(ξ) + B_h v) with ξ as Newton's guess."""
     n, m = model.n_xi, model.n_v
-    rows = _linear_text(
-        model.linear.A_h, model.linear.B_h, [f"z[{i}]" for i in range(n)], [f"v[{k}]" for k in range(m)]
-    )
+    rows = linear_text(model.linear.A_h, model.linear.B_h, [f"z[{i}]" for i in range(n)], [f"v[{k}]" for k in range(m)])
     return [
         "int flatdisc_step(const double xi[], const double v[], double xi_next[])",
         "{",

@@ -33,7 +33,7 @@ from .codegen import VectorFunction
 from .coordinates import Coordinates, full_operating_point
 from .feedback import Feedback
 from .inverse import PhiInverse
-from .kernel import StepKernel, linear_text
+from .kernel import StepKernel
 from .linear_scheme import LinearScheme, discretize_linear
 
 __all__ = [
@@ -41,10 +41,7 @@ __all__ = [
     "LiftedScheme",
     "discretize",
     "full_operating_point",
-    "linear_text",
 ]
-
-_linear_text = linear_text  # the name the C export imports
 
 
 class LiftedScheme:

@@ -24,27 +24,11 @@ from ..control.controller import TrackingController
 from ..control.reference import DiscreteReference
 from ..errors import ChartError, InverseError, PlantError
 from ..scheme.lifted import DiscreteModel
-from .chart_diagnosis import (  # noqa: F401 - re-exported: the run's diagnosis
-    AT_BOUNDARY,
-    ON_BOUNDARY_INITIAL,
-    BoundaryValue,
-    ChartBoundary,
-    check_initial_state,
-    explain_feedback_failure,
-    explain_step_failure,
-)
+from .chart_diagnosis import explain_feedback_failure, explain_step_failure
 from .loop import CHART_EXIT, MODEL_BLOW_UP, MODEL_BLOW_UP_STATUS, LoopResult, LoopSpec, closed_loop
 from .plant import Plant
-from .verdict import (  # noqa: F401 - re-exported: the run's verdict
-    VERDICT_ATOL,
-    VERDICT_GROWTH,
-    VERDICT_RTOL,
-    VERDICT_WINDOW,
-    TrackingVerdict,
-    tracking_verdict,
-)
 
-__all__ = ["MODEL_BLOW_UP", "ClosedLoopResult", "simulate", "tracking_verdict", "check_initial_state"]
+__all__ = ["MODEL_BLOW_UP", "ClosedLoopResult", "simulate"]
 
 
 @dataclass

@@ -91,7 +91,10 @@ def write_comparison(
     ]
     exact = results.get("flat-exact")
     conv = convergence_png(
-        curves, f"{name}: global error on [0, T]", floors=None if exact is None else exact.errors, floor_factor=FLOOR_FACTOR
+        curves,
+        f"{name}: global error on [0, T]",
+        floors=None if exact is None else exact.errors,
+        floor_factor=FLOOR_FACTOR,
     )
     track = tracking_png([(compare_scheme_name(r.scheme), r.tracking) for r in results.values()], flat_names, name)
     write_files(out_dir, {"compare.csv": table, "convergence.png": conv, "tracking.png": track, "compare.json": text})

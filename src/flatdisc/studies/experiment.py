@@ -24,8 +24,10 @@ from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
 from ..maps.names import scheme_name
 from ..scheme.lifted import DiscreteModel, discretize
-from ..simulation.closed_loop import ClosedLoopResult, check_initial_state, simulate, tracking_verdict
+from ..simulation.chart_diagnosis import check_initial_state
+from ..simulation.closed_loop import ClosedLoopResult, simulate
 from ..simulation.plant import Plant
+from ..simulation.verdict import tracking_verdict
 
 
 @dataclass
