@@ -1,0 +1,1 @@
+"""The Python API: one function per command, each returning a result object."""

@@ -1,0 +1,1 @@
+"""Point-to-point planning on the difference-flat discrete model."""
