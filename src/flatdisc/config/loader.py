@@ -285,12 +285,16 @@ def _map(disc: Reader, n: int) -> DiscretizationMap:
 def _controller(tab: Reader | None, m: int, n: int) -> ControllerSpec | None:
     if tab is None:
         return None
-    tab.only("gain", "poles", "lqr")
+    tab.only("gain", "poles", "lqr", "convention")
     given = [k for k in ("gain", "poles", "lqr") if k in tab.data]
     if len(given) != 1:
         raise ConfigError(f"{tab.source}: [controller] needs exactly one of gain, poles, lqr (got {given or 'none'})")
+    from ..control.spec import check_convention
+
+    # how gain is meant: flatdisc's v = v* + K(z − z*) or python-control's u = u_d − K(x − x_d)
+    convention = check_convention(tab.get("convention", "flatdisc"), tab.where("convention"))
     if "gain" in tab.data:
-        return ControllerSpec(gain=tab.matrix("gain", shape=(m, n)))
+        return ControllerSpec(gain=tab.matrix("gain", shape=(m, n)), convention=convention)
     if "poles" in tab.data:
         raw = tab.get("poles")
         poles = []

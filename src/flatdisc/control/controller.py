@@ -13,10 +13,12 @@ python-control's state feedback with desired state x_d = z*, desired input u_d =
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .reference import DiscreteReference
+from .spec import control_gain_matrix
 
 
 @dataclass(frozen=True)
@@ -28,6 +30,17 @@ class TrackingController:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "K", np.asarray(self.K, dtype=float))
+
+    @classmethod
+    def from_control(cls, gain: Any, reference: DiscreteReference) -> TrackingController:
+        """The controller of python-control's gain K_c (u = u_d − K_c(x − x_d)), passed as is:
+        ``control.place(A_h, B_h, poles)`` or the (K, S, E) tuple of ``control.dlqr``; K = −K_c."""
+        return cls(-control_gain_matrix(gain), reference)
+
+    @property
+    def K_control(self) -> np.ndarray:
+        """The gain in python-control's convention, K_c = −K (for ``create_statefbk_iosystem``)."""
+        return -self.K
 
     @property
     def steps(self) -> int:

@@ -1,7 +1,10 @@
 """Tracking gains v = v* + K(z − z*) for z⁺ = A_h z + B_h v.
 
 K is given, or from desired discrete poles (python-control ``place``) or a discrete LQR
-(``dlqr``); python-control's convention is u = −K x, so flatdisc's K is minus theirs.
+(``dlqr``); python-control's convention is u = −K x, so flatdisc's K is minus theirs. A gain
+given in python-control's convention (``ControllerSpec.convention = "python-control"``,
+``ControllerSpec.from_control``) is negated here, so K_c from ``place``/``dlqr`` passed as is
+gives the same closed loop A_h + B_h K = A_h − B_h K_c.
 The error e = z − z* obeys e⁺ = (A_h + B_h K) e, which must be Schur stable.
 """
 
@@ -20,8 +23,8 @@ def tracking_gain(spec: ControllerSpec, A_h: np.ndarray, B_h: np.ndarray) -> np.
     import control
 
     n, m = B_h.shape
-    if spec.gain is not None:
-        K = np.array(spec.gain, dtype=float)
+    K = spec.flatdisc_gain()
+    if K is not None:
         if K.shape != (m, n):
             raise ConfigError(f"[controller] gain has shape {K.shape}, expected ({m}, {n})")
         return K
