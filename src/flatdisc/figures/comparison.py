@@ -4,19 +4,22 @@ flat output over time, one curve per scheme). Legends sit outside the axes."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..simulation.closed_loop import ClosedLoopResult
-from .render import render_png
+from .render import render_figure, render_png
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 _STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 1)))
 """Line styles cycled with the colours: schemes whose curves coincide stay distinguishable."""
+
+
+CONVERGENCE_FIGSIZE = (6.0, 3.4)
 
 
 def convergence_png(
@@ -26,6 +29,27 @@ def convergence_png(
     floors: Sequence[tuple[float, float | None]] | None = None,
     floor_factor: float = 3.0,
 ) -> bytes:
+    """:func:`convergence_figure` as PNG bytes."""
+    return render_png(_convergence_draw(curves, title, floors, floor_factor), figsize=CONVERGENCE_FIGSIZE)
+
+
+def convergence_figure(
+    curves: Sequence[tuple[str, Sequence[tuple[float, float | None]]]],
+    title: str,
+    *,
+    floors: Sequence[tuple[float, float | None]] | None = None,
+    floor_factor: float = 3.0,
+) -> Figure:
+    """The convergence plot as a matplotlib Figure (Agg canvas, no pyplot)."""
+    return render_figure(_convergence_draw(curves, title, floors, floor_factor), figsize=CONVERGENCE_FIGSIZE)
+
+
+def _convergence_draw(
+    curves: Sequence[tuple[str, Sequence[tuple[float, float | None]]]],
+    title: str,
+    floors: Sequence[tuple[float, float | None]] | None,
+    floor_factor: float,
+) -> Callable[[Figure], None]:
     """One curve per (label, [(h, error), …]); points with no or zero error are left out;
     dotted/dashed reference lines of slope 1, 2, 4 through 10⁻³ at the largest h. With
     ``floors`` (the reference's accuracy at each h: the exact scheme's errors), a point
@@ -88,7 +112,7 @@ def convergence_png(
             title_fontsize=6,
         )
 
-    return render_png(draw, figsize=(6.0, 3.4))
+    return draw
 
 
 def _tex(latex: str) -> str:
@@ -98,6 +122,24 @@ def _tex(latex: str) -> str:
 
 
 def tracking_png(runs: Sequence[tuple[str, ClosedLoopResult | None]], flat_names: Sequence[str], title: str) -> bytes:
+    """:func:`tracking_figure` as PNG bytes."""
+    return render_png(_tracking_draw(runs, flat_names, title), figsize=_tracking_size(len(flat_names)))
+
+
+def tracking_figure(
+    runs: Sequence[tuple[str, ClosedLoopResult | None]], flat_names: Sequence[str], title: str
+) -> Figure:
+    """The tracking-error plot as a matplotlib Figure (Agg canvas, no pyplot)."""
+    return render_figure(_tracking_draw(runs, flat_names, title), figsize=_tracking_size(len(flat_names)))
+
+
+def _tracking_size(m: int) -> tuple[float, float]:
+    return (max(3.6 * m, 5.0), 3.2)
+
+
+def _tracking_draw(
+    runs: Sequence[tuple[str, ClosedLoopResult | None]], flat_names: Sequence[str], title: str
+) -> Callable[[Figure], None]:
     """|φᵢ(t) − φᵢ*(t)| on a log scale, one panel per flat output (``flat_names``: LaTeX),
     one curve per (label, run), one shared legend below the panels; a run that is None is
     left out."""
@@ -118,4 +160,4 @@ def tracking_png(runs: Sequence[tuple[str, ClosedLoopResult | None]], flat_names
         fig.legend(handles, labels, loc="outside lower center", ncol=min(3, max(1, len(labels))), fontsize=6)
         fig.suptitle(f"{title}: tracking error of the flat outputs")
 
-    return render_png(draw, figsize=(max(3.6 * m, 5.0), 3.2))
+    return draw

@@ -6,14 +6,14 @@ wide), 8 pt text; (a) takes the left column, (b)–(d) are stacked on the right.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..simulation.closed_loop import ClosedLoopResult
 from .labels import unit_groups
-from .render import render_png
+from .render import render_figure, render_png
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -83,6 +83,9 @@ def _legend_on_top(ax: Axes, handles: Sequence[object] | None = None, *, log: bo
     )
 
 
+FIGSIZE = (7.16, 5.6)
+
+
 def figure_png(
     result: ClosedLoopResult,
     *,
@@ -95,6 +98,34 @@ def figure_png(
     dpi: int = 200,
 ) -> bytes:
     """The figure as PNG bytes (nothing is written here)."""
+    draw = _draw(result, title, state_names, input_names, flat_names, state_units, input_units)
+    return render_png(draw, figsize=FIGSIZE, dpi=dpi)
+
+
+def run_figure(
+    result: ClosedLoopResult,
+    *,
+    title: str,
+    state_names: Sequence[str],
+    input_names: Sequence[str],
+    flat_names: Sequence[str],
+    state_units: Sequence[str] | None = None,
+    input_units: Sequence[str] | None = None,
+) -> Figure:
+    """The same figure as :func:`figure_png`, as a matplotlib Figure (Agg canvas, no pyplot)."""
+    draw = _draw(result, title, state_names, input_names, flat_names, state_units, input_units)
+    return render_figure(draw, figsize=FIGSIZE)
+
+
+def _draw(
+    result: ClosedLoopResult,
+    title: str,
+    state_names: Sequence[str],
+    input_names: Sequence[str],
+    flat_names: Sequence[str],
+    state_units: Sequence[str] | None,
+    input_units: Sequence[str] | None,
+) -> Callable[[Figure], None]:
     from matplotlib import rcParams
     from matplotlib.lines import Line2D
 
@@ -177,4 +208,4 @@ def figure_png(
         status = "" if result.complete else "  —  INCOMPLETE: left the chart"
         fig.suptitle(title + status)
 
-    return render_png(draw, figsize=(7.16, 5.6), dpi=dpi)
+    return draw

@@ -2,18 +2,33 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..simulation.sweep import COMPLETE, SweepResult
-from .render import render_png
+from .render import render_figure, render_png
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 
+FIGSIZE = (7.16, 2.6)
+RC = {"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8}
+
+
 def histogram_png(result: SweepResult, name: str, dpi: int = 150) -> bytes:
+    """The histograms of :func:`histogram_figure` as PNG bytes."""
+    return render_png(_draw(result, name), figsize=FIGSIZE, dpi=dpi, rc=RC)
+
+
+def histogram_figure(result: SweepResult, name: str) -> Figure:
+    """The histograms as a matplotlib Figure (Agg canvas, no pyplot)."""
+    return render_figure(_draw(result, name), figsize=FIGSIZE, rc=RC)
+
+
+def _draw(result: SweepResult, name: str) -> Callable[[Figure], None]:
     """Two histograms over the samples, on logarithmic bins: the final tracking error
     maxᵢ |φᵢ − φᵢ*| (max over the flat outputs) and the max relative model error
     ‖x[k] − x(kh)‖/‖x(kh)‖, complete samples only; exits are counted in the title."""
@@ -53,5 +68,4 @@ def histogram_png(result: SweepResult, name: str, dpi: int = 150) -> bytes:
             fontsize=8,
         )
 
-    rc = {"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8}
-    return render_png(draw, figsize=(7.16, 2.6), dpi=dpi, rc=rc)
+    return draw
