@@ -12,7 +12,7 @@ from ..config import load, read_toml
 from ..errors import ConfigError
 from ..io.files import atomic_write_text
 from ..io.progress import StderrProgress
-from ..io.toml_writer import dumps
+from ..io.toml_splice import replace_table
 from ..model.expressions import parse_expression
 from .options import output_file
 
@@ -68,18 +68,24 @@ def run(args: argparse.Namespace) -> int:
         "steps": list(d.steps),
     }
     if args.write is not None:
-        raw, _ = read_toml(args.config)
-        raw["linearization"] = linearization
-        sim = raw.get("simulation")
-        if isinstance(sim, dict) and "initial_compensator" not in sim:
-            # consistent with the initial state and the reference (filled in by the loader)
-            y0 = problem.simulation.initial_compensator if problem.simulation is not None else ()
-            sim["initial_compensator"] = [float(v) for v in y0] or [0.0] * len(c.compensator_states)
-        header = (
-            f"Derived by `flatdisc derive` from {Path(args.config).name}: flat outputs {', '.join(report['flat_outputs'])}\n"
-            f"chains {tuple(d.chains)}, {d.prolongations} compensator state(s); certificate verified"
+        # the input's text with its [linearization] body replaced (its lines kept as comments) and
+        # a missing [simulation] initial_compensator added: comments and layout are kept
+        # y0 consistent with the initial state and the reference (filled in by the loader)
+        y0 = problem.simulation.initial_compensator if problem.simulation is not None else ()
+        y0 = [float(v) for v in y0] or [0.0] * len(c.compensator_states)
+        note = (
+            f"Derived by `flatdisc derive` from {Path(args.config).name}: flat outputs {', '.join(report['flat_outputs'])}",
+            f"chains {tuple(d.chains)}, {d.prolongations} compensator state(s); certificate verified",
         )
-        atomic_write_text(args.write, dumps(raw, header=header))
+        text = replace_table(
+            Path(args.config).read_text(encoding="utf-8"),
+            "linearization",
+            linearization,
+            note=note,
+            add={"simulation": {"initial_compensator": y0}},
+            source=problem.source,
+        )
+        atomic_write_text(args.write, text)
         report["written"] = str(args.write)
     if args.json:
         print(json.dumps(report, indent=2))

@@ -14,7 +14,7 @@ from typing import Any
 from ..errors import OutputError
 
 
-def _value(v: Any) -> str:
+def toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int):
@@ -26,13 +26,13 @@ def _value(v: Any) -> str:
     if isinstance(v, str):
         return json.dumps(v, ensure_ascii=False)  # JSON string escapes are valid TOML basic strings
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, Mapping):
-        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
+        return "{ " + ", ".join(f"{toml_key(k)} = {toml_value(x)}" for k, x in v.items()) + " }"
     raise OutputError(f"cannot write {type(v).__name__} to TOML")
 
 
-def _key(k: str) -> str:
+def toml_key(k: str) -> str:
     return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
 
 
@@ -41,9 +41,9 @@ def dumps(data: Mapping[str, Any], *, header: str = "") -> str:
     lines = [f"# {line}" for line in header.splitlines()] if header else []
     for k, v in data.items():
         if not isinstance(v, Mapping):
-            lines.append(f"{_key(k)} = {_value(v)}")
+            lines.append(f"{toml_key(k)} = {toml_value(v)}")
     for k, v in data.items():
         if isinstance(v, Mapping):
-            lines += ["", f"[{_key(k)}]"]
-            lines += [f"{_key(kk)} = {_value(vv)}" for kk, vv in v.items()]
+            lines += ["", f"[{toml_key(k)}]"]
+            lines += [f"{toml_key(kk)} = {toml_value(vv)}" for kk, vv in v.items()]
     return "\n".join(lines) + "\n"
