@@ -69,6 +69,12 @@ class VerifiedCertificate:
     def psi(self) -> tuple[sp.Expr, ...]:
         return self.certificate.feedback
 
+    def _repr_latex_(self) -> str:
+        """The certificate in LaTeX for Jupyter: the extended system ξ' = F(ξ, v), the
+        coordinates z = Φ(ξ) with ż = Az + Bv, the feedback u = ψ(ξ, v), the flat outputs
+        and the chart boundary (``$$\\begin{aligned}…\\end{aligned}$$``, MathJax)."""
+        return certificate_latex(self)
+
     def numeric_AB(self) -> tuple[np.ndarray, np.ndarray]:
         """A and B as float arrays (parameters substituted)."""
         values = self.system.parameter_values()
@@ -76,6 +82,27 @@ class VerifiedCertificate:
             np.array(self.A.subs(values), dtype=float),
             np.array(self.B.subs(values), dtype=float),
         )
+
+
+def _tuple_latex(symbols) -> str:
+    return r"\left(" + ", ".join(sp.latex(s) for s in symbols) + r"\right)"
+
+
+def certificate_latex(vc: VerifiedCertificate) -> str:
+    """LaTeX of a verified certificate (see :meth:`VerifiedCertificate._repr_latex_`)."""
+    col = sp.latex
+    u = vc.system.inputs
+    rows = [
+        rf"\xi &= {_tuple_latex(vc.xi)}, \quad v = {_tuple_latex(vc.v)}",
+        rf"\dot{{\xi}} = F(\xi, v) &= {col(sp.Matrix(vc.F))}",
+        rf"z = \Phi(\xi) &= {col(sp.Matrix(vc.phi))}, \quad \dot z = A z + B v, \quad A = {col(vc.A)}, \; B = {col(vc.B)}",
+        rf"{_tuple_latex(u)} = \psi(\xi, v) &= {col(sp.Matrix(vc.psi))}",
+        rf"\text{{flat outputs}} &= {_tuple_latex(vc.flat_outputs)}, \quad \text{{chains }} {_tuple_latex(vc.kappa)}",
+    ]
+    if vc.chart_boundary:
+        rows.append(r"\text{chart} &: " + r", \; ".join(rf"{col(b)} \neq 0" for b in vc.chart_boundary))
+    rows.append(rf"&\text{{verified ({vc.method})}}")
+    return "$$\\begin{aligned}\n" + " \\\\\n".join(rows) + "\n\\end{aligned}$$"
 
 
 def _component(i: int, phi: sp.Expr) -> str:
