@@ -78,6 +78,31 @@ def comparison_csv(results: dict[str, SchemeResult]) -> str:
     return csv_text(header, rows)
 
 
+def convergence_args(name: str, results: dict[str, SchemeResult]) -> dict[str, Any]:
+    """The arguments (curves, title, floors, floor_factor) of the convergence figure: one curve of
+    (h, max global error) per scheme, labelled with its fitted and theoretical order."""
+    curves = [
+        (f"{compare_scheme_name(r.scheme)} ({_order_text(r.order, r.errors)}, {r.expected_order or 'exact'})", r.errors)
+        for r in results.values()
+    ]
+    exact = results.get("flat-exact")
+    return {
+        "curves": curves,
+        "title": f"{name}: global error on [0, T]",
+        "floors": None if exact is None else exact.errors,
+        "floor_factor": FLOOR_FACTOR,
+    }
+
+
+def tracking_args(name: str, results: dict[str, SchemeResult], flat_names: list[str]) -> dict[str, Any]:
+    """The arguments (runs, flat_names, title) of the tracking figure: one closed loop per scheme."""
+    return {
+        "runs": [(compare_scheme_name(r.scheme), r.tracking) for r in results.values()],
+        "flat_names": flat_names,
+        "title": name,
+    }
+
+
 def write_comparison(
     out_dir: Path, name: str, results: dict[str, SchemeResult], meta: dict[str, Any], flat_names: list[str]
 ) -> dict[str, Any]:
@@ -85,17 +110,7 @@ def write_comparison(
     data = comparison_json(name, results, meta)
     text = json_text(data)
     table = comparison_csv(results)
-    curves = [
-        (f"{compare_scheme_name(r.scheme)} ({_order_text(r.order, r.errors)}, {r.expected_order or 'exact'})", r.errors)
-        for r in results.values()
-    ]
-    exact = results.get("flat-exact")
-    conv = convergence_png(
-        curves,
-        f"{name}: global error on [0, T]",
-        floors=None if exact is None else exact.errors,
-        floor_factor=FLOOR_FACTOR,
-    )
-    track = tracking_png([(compare_scheme_name(r.scheme), r.tracking) for r in results.values()], flat_names, name)
+    conv = convergence_png(**convergence_args(name, results))
+    track = tracking_png(**tracking_args(name, results, flat_names))
     write_files(out_dir, {"compare.csv": table, "convergence.png": conv, "tracking.png": track, "compare.json": text})
     return data

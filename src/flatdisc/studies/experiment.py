@@ -222,21 +222,25 @@ def trajectory_table(exp: Experiment) -> str:
     return csv_text(header, rows)
 
 
+def figure_labels(exp: Experiment) -> dict[str, Any]:
+    """The title, names (LaTeX) and units of the run figure of ``exp``."""
+    p = exp.problem
+    return {
+        "title": f"{p.name}: {scheme_name(p.map)}, h = {p.h:g} s, {reset_text(p.simulation.reset_every, p.h)}",
+        "state_names": [sp.latex(s) for s in p.system.states],
+        "input_names": [sp.latex(s) for s in p.system.inputs],
+        "flat_names": [sp.latex(e) for e in exp.certificate.flat_outputs],
+        "state_units": p.state_units,
+        "input_units": p.input_units,
+    }
+
+
 def write_outputs(exp: Experiment, out_dir: Path) -> dict[str, Any]:
     """Write summary.json, trajectory.csv and figure.png atomically; return the summary."""
     t0 = time.perf_counter()
-    p = exp.problem
     summ = summary(exp)
     # render everything first, then write: an error while rendering leaves no new files
-    png = figure_png(
-        exp.result,
-        title=f"{p.name}: {scheme_name(p.map)}, h = {p.h:g} s, {reset_text(p.simulation.reset_every, p.h)}",
-        state_names=[sp.latex(s) for s in p.system.states],
-        input_names=[sp.latex(s) for s in p.system.inputs],
-        flat_names=[sp.latex(e) for e in exp.certificate.flat_outputs],
-        state_units=p.state_units,
-        input_units=p.input_units,
-    )
+    png = figure_png(exp.result, **figure_labels(exp))
     table = trajectory_table(exp)
     exp.timings["plot"] = time.perf_counter() - t0
     summ["timings_seconds"] = dict(exp.timings)
