@@ -22,6 +22,7 @@ import sympy as sp
 from ..certificate.verify import verify
 from ..config import Problem, from_dict
 from ..errors import ConfigError
+from ..model.display import shown_text
 from ..model.expressions import parse_expression
 from .construction import construct_flat_output
 from .discrete import DiscreteSystem
@@ -152,7 +153,9 @@ def analyze_problem(
             lambda: check_continuous_flat_output(problem.system, outs, seed=seed, precision=precision),
             "continuous flat-output rank test",
         )
-        report["continuous_flat_output_check"] = check.as_dict()
+        # the outputs as printed: numeric parameters by their values
+        shown_outs = [shown_text(e, problem.system.parameters) for e in outs]
+        report["continuous_flat_output_check"] = {**check.as_dict(), "output": shown_outs}
     report["seconds"] = round(time.perf_counter() - t0, 4)
     return report
 
@@ -208,9 +211,9 @@ def analyze_discrete(
         if not test.flat and not check.is_flat_output:
             output = None  # the scheme's flat output failed along with the test: nothing to show
     if output is not None:
-        report["flat_output"] = [sp.sstr(e) for e in output]
+        report["flat_output"] = [shown_text(e, ds.parameters) for e in output]
         report["flat_output_source"] = source
-        report["flat_output_check"] = check.as_dict()
+        report["flat_output_check"] = {**check.as_dict(), "output": report["flat_output"]}
     if candidate is not None:
         say("rank test of the candidate")
         report["candidate_check"] = numerical(

@@ -25,6 +25,7 @@ from ..certificate.verify import VerifiedCertificate, verify
 from ..config import Problem
 from ..errors import ConfigError, RefusalError
 from ..maps import DiscretizationMap
+from ..model.display import shown_text
 from ..model.expressions import as_expr
 from ..model.system import ContinuousSystem
 from ..scheme.inverse import solve_closed_form
@@ -308,4 +309,4 @@ def printable_map(system: DiscreteSystem) -> list[str] | None:
         return None
     if sum(sp.count_ops(e) for e in system.map) > MAX_PRINTED_OPS:
         return None
-    return [sp.sstr(e) for e in system.map]
+    return [shown_text(e, system.parameters) for e in system.map]  # numeric parameters by their values

@@ -4,8 +4,11 @@ determinant that is a polynomial in sin θ, cos θ is simplified first."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import sympy as sp
 
+from ..model.display import shown
 from ..model.system import Certificate, ContinuousSystem
 from .algebraize import Algebraizer, reduce
 from .zero_test import test_zero
@@ -99,3 +102,35 @@ def _same_factor(f: sp.Expr, g: sp.Expr) -> bool:
     if sp.expand(f - g) == 0:
         return True
     return test_zero(f - g).zero
+
+
+def shown_boundary(
+    factors: tuple[sp.Expr, ...], parameters: Mapping[sp.Symbol, float | None]
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The chart boundary factors as printed for the configured system, and notes on the
+    factors left out: each factor b with the numeric parameters substituted
+    (:func:`flatdisc.model.display.shown`), without its constant content (20·x1 + 20 → x1 + 1)
+    or sign, each once. A factor that becomes a nonzero number never vanishes and is
+    left out with a note; one that becomes 0 (every state is on it) is kept, with a note."""
+    kept: list[str] = []
+    notes: list[str] = []
+    for fac in factors:
+        value = shown(fac, parameters)
+        if value.is_number:
+            if value != 0:
+                notes.append(
+                    f"{sp.sstr(fac)} is the nonzero constant {sp.sstr(value)} for the given parameters: left out"
+                )
+                continue
+            notes.append(f"{sp.sstr(fac)} vanishes identically for the given parameters")
+            text = sp.sstr(fac)
+        else:
+            if value is not fac:
+                coeff, rest = sp.factor_terms(value).as_coeff_Mul()
+                value = rest if coeff.is_number and coeff != 0 else value
+                if value.could_extract_minus_sign():
+                    value = -value
+            text = sp.sstr(value)
+        if text not in kept:
+            kept.append(text)
+    return tuple(kept), tuple(notes)

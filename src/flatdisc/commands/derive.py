@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from ..certificate.chart_boundary import shown_boundary
 from ..certificate.derive import derive
 from ..certificate.verify import verify
 from ..config import load, read_toml
@@ -13,6 +14,7 @@ from ..errors import ConfigError
 from ..io.files import atomic_write_text
 from ..io.progress import StderrProgress
 from ..io.toml_splice import replace_table
+from ..model.display import shown_text
 from ..model.expressions import parse_expression
 from .options import output_file
 
@@ -57,14 +59,20 @@ def run(args: argparse.Namespace) -> int:
         "feedback": [sp.sstr(e) for e in c.feedback],
         "coordinates": [sp.sstr(e) for e in c.coordinates],
     }
+    params = system.parameters  # printed with the numeric parameter values substituted
+    boundary, boundary_notes = shown_boundary(vc.chart_boundary, params)
     report = {
         "name": problem.name,
         "verified": True,
-        "flat_outputs": [sp.sstr(e) for e in phi],
+        "flat_outputs": [shown_text(e, params) for e in phi],
         **linearization,
+        "compensator_dynamics": [shown_text(e, params) for e in c.compensator_dynamics],
+        "feedback": [shown_text(e, params) for e in c.feedback],
+        "coordinates": [shown_text(e, params) for e in c.coordinates],
         "chains": list(d.chains),
         "prolongations": d.prolongations,
-        "chart_boundary": [sp.sstr(e) for e in vc.chart_boundary],
+        "chart_boundary": list(boundary),
+        "chart_boundary_notes": list(boundary_notes),
         "steps": list(d.steps),
     }
     if args.write is not None:
@@ -108,7 +116,8 @@ def format_derive(r: dict) -> str:
         lines.append(f"  {s}' = {g}")
     lines.append("  feedback u = ψ(x, y, v): " + "; ".join(r["feedback"]))
     lines.append("  coordinates z = Φ(x, y): " + "; ".join(r["coordinates"]))
-    lines.append("  chart boundary: " + ", ".join(f"{b} = 0" for b in r["chart_boundary"]))
+    lines.append("  chart boundary: " + (", ".join(f"{b} = 0" for b in r["chart_boundary"]) or "none"))
+    lines += [f"    ({note})" for note in r.get("chart_boundary_notes", ())]
     lines += [f"  - {s}" for s in r["steps"]]
     if "written" in r:
         lines.append(f"  wrote {r['written']}")

@@ -47,9 +47,11 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
+from ..certificate.chart_boundary import shown_boundary
 from ..chart_exit import ChartExit
 from ..io.files import write_files
 from ..maps.names import ascii_scheme_name
+from ..model.display import shown_text
 from ..scheme import tolerances as tol
 from ..scheme.kernel import linear_text
 from ..scheme.lifted import DiscreteModel
@@ -80,15 +82,18 @@ def error_macros() -> list[str]:
 def _header(model: DiscreteModel, has_control: bool, title: str) -> str:
     vc = model.certificate
     n, closed = model.n_xi, model.inverse.closed_form
+    params = vc.system.parameters  # expressions with the numeric parameter values substituted
+    boundary, notes = shown_boundary(vc.chart_boundary, params)
     info = [
         f"system: {title or vc.system.name}",
         f"states x = ({', '.join(map(str, vc.system.states))}), compensator y = "
         f"({', '.join(map(str, vc.certificate.compensator_states))}), xi = (x, y)",
         f"new inputs v = ({', '.join(map(str, vc.v))}), inputs u = ({', '.join(map(str, vc.system.inputs))})",
         f"map: {ascii_scheme_name(model.map)}, h = {model.h!r} s, inverse of phi: {model.inverse.method}",
-        "z = phi(xi) = (" + ", ".join(sp.sstr(e) for e in model.phi_fn.exprs) + ")",
-        "flat outputs: " + ", ".join(sp.sstr(e) for e in vc.flat_outputs),
-        "chart boundary: " + (", ".join(f"{sp.sstr(e)} = 0" for e in vc.chart_boundary) or "none"),
+        "z = phi(xi) = (" + ", ".join(shown_text(e, params) for e in vc.phi) + ")",
+        "flat outputs: " + ", ".join(shown_text(e, params) for e in vc.flat_outputs),
+        "chart boundary: " + (", ".join(f"{b} = 0" for b in boundary) or "none"),
+        *(f"  ({note})" for note in notes),
     ]
     control = [
         "/* tracking gain: v = v_ref + K (z - z_ref) */",

@@ -23,6 +23,7 @@ from ..figures.run import figure_png
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
 from ..maps.names import scheme_name
+from ..model.display import shown_latex, shown_text
 from ..scheme.lifted import DiscreteModel, discretize
 from ..simulation.chart_diagnosis import check_initial_state
 from ..simulation.closed_loop import ClosedLoopResult, simulate
@@ -152,7 +153,7 @@ def summary(exp: Experiment) -> dict[str, Any]:
         "K": exp.K,
         "closed_loop_eigenvalues": [[float(e.real), float(e.imag)] for e in exp.eigenvalues],
         "spectral_radius": float(np.abs(exp.eigenvalues).max()),
-        "flat_outputs": [sp.sstr(e) for e in exp.certificate.flat_outputs],
+        "flat_outputs": [shown_text(e, exp.problem.system.parameters) for e in exp.certificate.flat_outputs],
         "discrete_flat_output_rows": exp.model.linear.structure.L,
         "flatness_residual_max": float(r.residual.max()) if len(r.residual) else 0.0,
         "relative_error_max": float(r.relative_error.max()),
@@ -229,7 +230,7 @@ def figure_labels(exp: Experiment) -> dict[str, Any]:
         "title": f"{p.name}: {scheme_name(p.map)}, h = {p.h:g} s, {reset_text(p.simulation.reset_every, p.h)}",
         "state_names": [sp.latex(s) for s in p.system.states],
         "input_names": [sp.latex(s) for s in p.system.inputs],
-        "flat_names": [sp.latex(e) for e in exp.certificate.flat_outputs],
+        "flat_names": [shown_latex(e, p.system.parameters) for e in exp.certificate.flat_outputs],
         "state_units": p.state_units,
         "input_units": p.input_units,
     }

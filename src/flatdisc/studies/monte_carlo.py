@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import sympy as sp
 
 from ..config import Problem, read_text
 from ..control.controller import TrackingController
@@ -26,6 +25,7 @@ from ..errors import ConfigError
 from ..figures.sweep import histogram_png
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
+from ..model.display import shown_text
 from ..simulation.sweep import COMPLETE, SweepResult, box_samples, plant_for, sweep
 from .experiment import prepare
 
@@ -173,7 +173,7 @@ def run_study(
         accuracy = _accuracy(result, exact, checked, plant_opts)
         timings["accuracy_check"] = time.perf_counter() - t2
     scheme = {**problem.map.params(), "inverse": model.inverse.method, "h": model.h}
-    flat = [sp.sstr(e) for e in vc.flat_outputs]
+    flat = [shown_text(e, problem.system.parameters) for e in vc.flat_outputs]  # numeric parameters by value
     return Study(problem, result, source, scheme, accuracy, flat, timings)
 
 

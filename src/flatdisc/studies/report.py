@@ -7,8 +7,11 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
+from ..certificate.chart_boundary import shown_boundary
 from ..certificate.verify import VerifiedCertificate
 from ..config import Problem
+from ..model.display import shown as shown_expr
+from ..model.display import shown_text
 from ..scheme.linear_scheme import discretize_linear
 
 
@@ -28,9 +31,9 @@ def _coef(c: float) -> sp.Expr:
 
 def linear_form(row: np.ndarray, terms: list[sp.Expr]) -> str:
     """Σ c_i·term_i as text, e.g. 'z1 - 0.05*z2' or 'x1 - x2**2 - 0.05*x2'."""
-    return sp.sstr(
-        sp.expand(sum((_coef(c) * t for c, t in zip(row, terms, strict=True) if abs(c) > 1e-14), sp.Integer(0)))
-    )
+    form = sp.expand(sum((_coef(c) * t for c, t in zip(row, terms, strict=True) if abs(c) > 1e-14), sp.Integer(0)))
+    # products with the decimals of substituted parameters: 12 digits, like the coefficients
+    return sp.sstr(form.xreplace({f: sp.Float(f, 12) for f in form.atoms(sp.Float)}))
 
 
 def check_report(problem: Problem, vc: VerifiedCertificate) -> dict[str, Any]:
@@ -44,18 +47,21 @@ def check_report(problem: Problem, vc: VerifiedCertificate) -> dict[str, Any]:
         """Entries with the numeric parameter values substituted (symbolic ones stay)."""
         return [[_num(e) if e.is_number else sp.sstr(e) for e in row] for row in M.subs(numeric_params).tolist()]
 
+    params = problem.system.parameters  # expressions are shown with the numeric values substituted
+    boundary, boundary_notes = shown_boundary(vc.chart_boundary, params)
     report: dict[str, Any] = {
         "name": problem.name,
         "verified": True,
         "verification": vc.method,
         "states": [str(s) for s in vc.xi],
         "new_inputs": [str(s) for s in vc.v],
-        "coordinates": [sp.sstr(p) for p in vc.phi],
+        "coordinates": [shown_text(p, params) for p in vc.phi],
         "A": shown(vc.A),
         "B": shown(vc.B),
         "controllability_indices": list(vc.kappa),
-        "flat_outputs": [sp.sstr(e) for e in vc.flat_outputs],
-        "chart_boundary": [sp.sstr(e) for e in vc.chart_boundary],
+        "flat_outputs": [shown_text(e, params) for e in vc.flat_outputs],
+        "chart_boundary": list(boundary),
+        "chart_boundary_notes": list(boundary_notes),
         "scheme": {**problem.map.params(), "h": problem.h if not isinstance(problem.h, sp.Symbol) else "symbolic"},
     }
     numeric = not isinstance(problem.h, sp.Symbol)
@@ -68,7 +74,9 @@ def check_report(problem: Problem, vc: VerifiedCertificate) -> dict[str, Any]:
         report["B_h"] = matrix_list(lin.B_h)
         report["discrete_controllability_indices"] = list(lin.structure.kappa)
         report["discrete_flat_outputs"] = [linear_form(r, znames) for r in rows]
-        report["discrete_flat_outputs_in_states"] = [linear_form(r, list(vc.phi)) for r in rows]
+        report["discrete_flat_outputs_in_states"] = [
+            linear_form(r, [shown_expr(p, params) for p in vc.phi]) for r in rows
+        ]
     return report
 
 
@@ -88,7 +96,8 @@ def format_check(report: dict[str, Any]) -> str:
         mat(report["B"]),
         f"  chain lengths (controllability indices): {report['controllability_indices']}",
         "  flat outputs: " + ", ".join(report["flat_outputs"]),
-        "  chart boundary: " + ", ".join(f"{b} = 0" for b in report["chart_boundary"]),
+        "  chart boundary: " + (", ".join(f"{b} = 0" for b in report["chart_boundary"]) or "none"),
+        *(f"    ({note})" for note in report.get("chart_boundary_notes", ())),
     ]
     if "discrete_flat_outputs" in report:
         s = report["scheme"]
