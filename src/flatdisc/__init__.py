@@ -4,6 +4,22 @@ Data flow: model → certificate (verified) → linear scheme (A_h, B_h) → lif
 F_h → flat tracking controller → closed-loop simulation → results.
 """
 
+from .api import (
+    AnalyzeResult,
+    CheckResult,
+    CompareResult,
+    DeriveResult,
+    ExportResult,
+    RunResult,
+    SweepResult,
+    analyze,
+    check,
+    compare,
+    derive,
+    export_code,
+    run,
+    sweep,
+)
 from .certificate.verify import VerifiedCertificate, verify
 from .config import Problem, load
 from .errors import (
@@ -32,16 +48,21 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Alpha",
+    "AnalyzeResult",
     "Certificate",
     "ChartError",
+    "CheckResult",
+    "CompareResult",
     "ConfigError",
     "ContinuousSystem",
     "Coordinates",
     "Custom",
+    "DeriveResult",
     "DiscreteModel",
     "DiscretizationMap",
     "EulerScheme",
     "Exact",
+    "ExportResult",
     "FlatdiscError",
     "FlatnessError",
     "InputError",
@@ -54,13 +75,22 @@ __all__ = [
     "Problem",
     "RK4Scheme",
     "RefusalError",
+    "RunResult",
     "Scheme",
+    "SweepResult",
     "TrackingError",
     "UnstableGainError",
     "VerifiedCertificate",
+    "analyze",
+    "check",
+    "compare",
+    "derive",
     "discretize",
     "discretize_linear",
+    "export_code",
     "load",
+    "run",
+    "sweep",
     "symbols",
     "verify",
 ]

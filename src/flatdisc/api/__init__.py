@@ -1,1 +1,45 @@
-"""The Python API: one function per command, each returning a result object."""
+"""The Python API: one function per `flatdisc` command, each returning a result object
+with the arrays and the summary (``to_dict()``: exactly what the command prints with
+``--json`` or writes as its JSON file), ``write(out_dir)`` (the command's files, each
+atomically), ``plot()`` (a :class:`matplotlib.figure.Figure`, no pyplot) where the command
+draws a figure, and a concise ``repr``. (``export_code``, not ``export``: the name
+``flatdisc.export`` is the C generator's package.) The commands of :mod:`flatdisc.commands` are thin
+shells over these functions.
+
+=================  ==================  ==============================================
+function           result              command
+=================  ==================  ==============================================
+:func:`check`      :class:`CheckResult`    ``flatdisc check`` (LaTeX in Jupyter)
+:func:`run`        :class:`RunResult`      ``flatdisc run`` (``to_control()``)
+:func:`compare`    :class:`CompareResult`  ``flatdisc compare``
+:func:`analyze`    :class:`AnalyzeResult`  ``flatdisc analyze``
+:func:`derive`     :class:`DeriveResult`   ``flatdisc derive``
+:func:`sweep`      :class:`SweepResult`    ``flatdisc sweep``
+:func:`export_code` :class:`ExportResult`  ``flatdisc export``
+=================  ==================  ==============================================
+"""
+
+from ._analyze import AnalyzeResult, analyze
+from ._check import CheckResult, check
+from ._compare import CompareResult, compare
+from ._derive import DeriveResult, derive
+from ._export import ExportResult, export_code
+from ._run import RunResult, run
+from ._sweep import SweepResult, sweep
+
+__all__ = [
+    "AnalyzeResult",
+    "CheckResult",
+    "CompareResult",
+    "DeriveResult",
+    "ExportResult",
+    "RunResult",
+    "SweepResult",
+    "analyze",
+    "check",
+    "compare",
+    "derive",
+    "export_code",
+    "run",
+    "sweep",
+]

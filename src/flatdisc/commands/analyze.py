@@ -7,7 +7,7 @@ import json
 import time
 from pathlib import Path
 
-from ..analysis.report import analyze_file, format_report
+from .. import api
 from ..io.progress import StderrProgress
 from .options import integer
 
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
 
     with StderrProgress("analyze") as say:  # closed: no late line from its timer
-        report = analyze_file(
+        result = api.analyze(
             args.config,
             scheme=args.scheme,
             system=args.system,
@@ -77,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
             precision=args.precision,
             progress=say,
         )
+    report = result.to_dict()
     report["seconds"] = round(process_seconds(t0), 4)  # the whole command's, start-up included
-    print(json.dumps(report, indent=2, ensure_ascii=False) if args.json else format_report(report))
+    print(json.dumps(report, indent=2, ensure_ascii=False) if args.json else result.text())
     return 0

@@ -5,15 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..certificate.verify import verify
-from ..config import load
-from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
-from ..errors import ConfigError
+from .. import api
+from ..api._export import build
 from ..examples_path import bundled_example
-from ..export.c import write_c
-from ..maps.names import scheme_name
-from ..scheme.lifted import discretize
 from .options import output_folder
+
+__all__ = ["build", "register", "run"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -46,32 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = args.config if args.config is not None else bundled_example("seed")
-    problem = load(config)
-    model, K = build(problem, inverse=args.inverse, allow_unstable=args.allow_unstable)
-    paths = write_c(model, args.out, K=K, title=problem.name)
-    control = "with the tracking gain K" if K is not None else "without a controller ([controller] absent)"
-    print(
-        f"{problem.name}: C99 model, {scheme_name(model.map)} on the linear side, h = {model.h} s, inverse {model.inverse.method}, {control}\n"
-        f"  FLATDISC_NXI = {model.n_xi}, FLATDISC_NV = {model.n_v}, FLATDISC_NU = {model.n_u}\n"
-        f"  wrote {', '.join(str(p) for p in paths)}  (compile: cc -std=c99 -O2 -c flatdisc_model.c; link -lm)"
-    )
+    result = api.export_code(config, lang=args.lang, inverse=args.inverse, allow_unstable=args.allow_unstable)
+    result.write(args.out)
+    print(result.text(args.out))
     return 0
-
-
-def build(problem, *, inverse: str = "auto", allow_unstable: bool = False):
-    """(model, K or None) for a problem: verify, discretize on the branch through the
-    operating point (or the initial state), and the gain when a [controller] is given."""
-
-    vc = verify(problem.system, problem.certificate)
-    point = problem.system.operating_point
-    if point is None and problem.simulation is not None:
-        point = tuple(problem.simulation.initial_state) + tuple(problem.simulation.initial_compensator)
-    try:
-        model = discretize(vc, problem.map, problem.h, operating_point=point, inverse=inverse)
-    except ValueError as exc:
-        raise ConfigError(f"{problem.source}: {exc}") from None
-    K = None
-    if problem.controller is not None:
-        K = tracking_gain(problem.controller, model.linear.A_h, model.linear.B_h)
-        require_schur(closed_loop_eigenvalues(model.linear.A_h, model.linear.B_h, K), allow_unstable=allow_unstable)
-    return model, K

@@ -10,10 +10,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from .. import api
 from ..errors import TrackingError
 from ..examples_path import bundled_example
 from ..io.files import json_text
-from ..studies.experiment import run_config
 from .options import output_folder
 
 
@@ -29,7 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = args.config if args.config is not None else bundled_example("seed")
-    summ, error = run_config(config, args.out, allow_unstable=args.allow_unstable)
+    result = api.run(config, allow_unstable=args.allow_unstable)
+    result.write(args.out)
+    summ, error = result.to_dict(), result.error
     if args.json:
         sys.stdout.write(json_text(summ))
     else:

@@ -7,22 +7,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..config import load
+from .. import api
+from ..api._sweep import MAX_SAMPLES
 from ..examples_path import bundled_example
 from ..io.files import json_text
-from ..studies.monte_carlo import (
-    DEFAULT_CHECK,
-    DEFAULT_RADIUS,
-    DEFAULT_SUBSTEPS,
-    read_initial_states,
-    run_study,
-    write_study,
-)
+from ..studies.monte_carlo import DEFAULT_CHECK, DEFAULT_RADIUS, DEFAULT_SUBSTEPS
 from .options import integer, output_folder, real
 
-MAX_SAMPLES = 1_000_000  # the batched loop holds all samples in memory at once
-# the flags passed on to run_study unchanged (each flag's dest is run_study's keyword)
-STUDY_FLAGS = ("samples", "seed", "radius", "integrator", "substeps", "check", "allow_unstable")
+# the flags passed on to api.sweep unchanged (each flag's dest is its keyword)
+STUDY_FLAGS = ("samples", "initial_states", "seed", "radius", "integrator", "substeps", "check", "allow_unstable")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -76,16 +69,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = args.config if args.config is not None else bundled_example("seed")
-    problem = load(config)
-    initial, source = None, None
-    if args.initial_states is not None:
-        n = problem.system.n
-        names = [str(s) for s in problem.system.states]
-        comp = [str(s) for s in problem.certificate.compensator_states]
-        initial = read_initial_states(args.initial_states, n, len(comp), names, comp)
-        source = {"kind": "file", "path": str(args.initial_states), "samples": len(initial)}
-    study = run_study(problem, initial, source=source, **{flag: getattr(args, flag) for flag in STUDY_FLAGS})
-    summ = write_study(study, args.out)
+    result = api.sweep(config, **{flag: getattr(args, flag) for flag in STUDY_FLAGS})
+    result.write(args.out)
+    summ = result.to_dict()
     if args.json:
         sys.stdout.write(json_text(summ))
     else:

@@ -1,0 +1,145 @@
+"""``flatdisc.compare``: the scheme comparison (the Python side of `flatdisc compare`)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import sympy as sp
+
+from ..certificate.verify import VerifiedCertificate
+from ..config import Problem
+from ..errors import InputError
+from ..io.files import finite_json
+from ..io.progress import Progress, StderrProgress
+from ..studies.compare import SchemeResult, total_ticks
+from ..studies.compare import compare as compare_schemes
+from ..studies.comparison import _order_text as order_text
+from ..studies.comparison import (
+    comparison_json,
+    convergence_args,
+    markdown_table,
+    tracking_args,
+    write_comparison,
+)
+from ..studies.experiment import prepare
+from ..studies.verdicts import scheme_verdicts
+from ._common import Config, as_problem, head
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+FILES = ("compare.csv", "convergence.png", "tracking.png", "compare.json")
+
+
+@dataclass(repr=False)
+class CompareResult:
+    """The comparison of the lifted flat schemes (α = 0, ½, 1, exact) with explicit Euler
+    and RK4 of ξ' = F(ξ, v) (see :mod:`flatdisc.studies.compare`): per scheme the global
+    errors for h halving and the fitted order, the difference-flatness verdict, a closed
+    loop with it as the controller's model, and the cost of a step.
+
+    ``schemes``: scheme id → :class:`~flatdisc.studies.compare.SchemeResult`;
+    ``errors(scheme)``: the (h, max global error) pairs as an (L, 2) array (NaN where the
+    scheme left the chart). ``to_dict()`` is ``compare.json``; ``seconds`` is the wall time
+    of the call (the CLI records the whole process's)."""
+
+    problem: Problem
+    certificate: VerifiedCertificate
+    schemes: dict[str, SchemeResult]
+    levels: int
+    seconds: float
+    flat_names: list[str] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.problem.name
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        return {
+            "h": self.problem.h,
+            "levels": self.levels,
+            "horizon": self.problem.simulation.horizon,
+            "seconds": self.seconds,
+        }
+
+    def errors(self, scheme: str) -> np.ndarray:
+        """(h, max_k ‖ξ_k − ξ(kh)‖∞) for each step size, shape (levels, 2)."""
+        if scheme not in self.schemes:
+            raise InputError(f"unknown scheme {scheme!r} (one of {', '.join(self.schemes)})")
+        return np.array([[h, np.nan if e is None else e] for h, e in self.schemes[scheme].errors], dtype=float)
+
+    @property
+    def orders(self) -> dict[str, float | None]:
+        """Fitted order of each scheme (None where it could not be fitted)."""
+        return {k: r.order for k, r in self.schemes.items()}
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-safe ``compare.json`` (`flatdisc compare --json`)."""
+        return finite_json(comparison_json(self.problem.name, self.schemes, self.meta))
+
+    def markdown(self) -> str:
+        """The Markdown table `flatdisc compare --markdown` prints."""
+        return markdown_table(self.schemes)
+
+    def write(self, out_dir: str | Path) -> list[Path]:
+        """Write compare.json, compare.csv, convergence.png and tracking.png into ``out_dir``
+        (rendered first, each file atomically); their paths."""
+        out = Path(out_dir)
+        write_comparison(out, self.problem.name, self.schemes, self.meta, self.flat_names)
+        return [out / f for f in FILES]
+
+    def plot(self, kind: str = "convergence") -> Figure:
+        """``"convergence"``: global error against h (log-log, reference slopes 1, 2, 4);
+        ``"tracking"``: |φᵢ − φᵢ*| over time, one panel per flat output. A matplotlib Figure."""
+        from ..figures.comparison import convergence_figure, tracking_figure
+
+        if kind == "convergence":
+            return convergence_figure(**convergence_args(self.problem.name, self.schemes))
+        if kind == "tracking":
+            return tracking_figure(**tracking_args(self.problem.name, self.schemes, self.flat_names))
+        raise InputError(f"plot kind must be 'convergence' or 'tracking', got {kind!r}")
+
+    def __repr__(self) -> str:
+        def order(r: SchemeResult) -> str:
+            theory = "exact" if r.expected_order == 0 else str(r.expected_order)
+            return f"{r.scheme} {order_text(r.order, r.errors)} ({theory})"
+
+        flat = [r.scheme for r in self.schemes.values() if r.flat]
+        return head(
+            "CompareResult",
+            self.problem.name,
+            f"{len(self.schemes)} schemes, h = {self.problem.h:g} halved {self.levels - 1} times",
+            "fitted order (theory): " + ", ".join(order(r) for r in self.schemes.values()),
+            "difference flat: " + (", ".join(flat) or "none"),
+        )
+
+
+def compare(config: Config | None = None, *, levels: int = 5, progress: bool = True) -> CompareResult:
+    """Compare the schemes on ``config`` (a path, a :class:`Problem`, or None for the
+    bundled seed example) with ``levels`` step sizes h, h/2, …, h/2^(levels−1).
+    ``progress``: progress lines (or a bar on a terminal) on stderr."""
+    t0 = time.perf_counter()
+    if not isinstance(levels, (int, np.integer)) or not 2 <= levels <= 10:
+        raise InputError(f"levels must be an integer from 2 to 10, got {levels!r}")
+    problem = as_problem(config, default_seed=True)
+    with StderrProgress("compare", delay=2.0 if progress else float("inf")) as lines:
+        lines("verifying the certificate and building the models")
+        vc, model, _, _ = prepare(problem, allow_unstable=True)
+        verdicts = scheme_verdicts(problem, vc, progress=lines)
+        bar = Progress(total_ticks(levels, True), "compare") if progress else None
+        enabled = bar is not None and bar.enabled
+        say = StderrProgress("compare", delay=float("inf")) if enabled else lines  # the bar instead of lines
+        if enabled:
+            verdicts = scheme_verdicts(problem, vc, progress=say)
+        try:
+            results = compare_schemes(problem, vc, model, levels=levels, verdicts=verdicts, progress=bar, say=say)
+        finally:
+            if bar is not None:
+                bar.close()
+    flat_names = [sp.latex(e) for e in vc.flat_outputs]
+    return CompareResult(problem, vc, results, int(levels), time.perf_counter() - t0, flat_names)
