@@ -20,7 +20,7 @@ from .examples_path import bundled_example
 
 __all__ = ["bundled_example", "main"]
 
-COMMANDS = ("check", "run", "derive", "analyze", "compare", "sweep", "export")
+COMMANDS = ("check", "run", "plan", "derive", "analyze", "compare", "sweep", "export")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -125,6 +125,11 @@ class PlantError(LocatedError):
     prefix = "the plant failed"
 
 
+class PlanError(RefusalError):
+    """A point-to-point plan whose bounds cannot be met (infeasible, or the optimizer
+    failed to reach a feasible point); the message names the most violated bound."""
+
+
 class UnstableGainError(RefusalError):
     """A tracking gain K for which A_h + B_h K is not Schur stable."""
 

@@ -21,6 +21,7 @@ from ..io.progress import StderrProgress
 from ..maps import Alpha, Custom, DiscretizationMap, Exact
 from ..model.expressions import parse_expression
 from ..model.system import Certificate, ContinuousSystem
+from .plan_table import plan_table
 from .problem import Problem, SimulationSpec
 from .reader import Reader, declare, declare_states_inputs, read_header, read_toml
 
@@ -35,7 +36,15 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
     """Build a :class:`Problem` from parsed TOML data."""
     root = Reader(source, data)
     root.only(
-        "name", "parameters", "system", "linearization", "discretization", "reference", "controller", "simulation"
+        "name",
+        "parameters",
+        "system",
+        "linearization",
+        "discretization",
+        "reference",
+        "controller",
+        "simulation",
+        "plan",
     )
     taken: dict[str, sp.Symbol] = {}
     name, params, h_symbol = read_header(root, taken)
@@ -216,14 +225,24 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
         h = disc.number("h", positive=True)
     dmap = _map(disc, len(x) + len(y))
 
-    reference = None
+    reference, reference_plan = None, False
     t = sp.Symbol("t", real=True)
     ref = root.table("reference", required=False)
     if ref is not None:
         if "t" in taken:
             raise ConfigError(f"{source}: 't' is the time of [reference]; rename the symbol 't'")
-        ref.only("flat_outputs")
-        reference = ref.exprs("flat_outputs", {"t": t, **{p.name: p for p in params}}, length=len(u))
+        ref.only("flat_outputs", "plan")
+        reference_plan = ref.get("plan", False)
+        if not isinstance(reference_plan, bool):
+            raise ConfigError(f"{ref.where('plan')}: expected true or false, got {reference_plan!r}")
+        if reference_plan == ("flat_outputs" in ref.data):
+            raise ConfigError(
+                f"{source}: [reference] needs either flat_outputs or plan = true (track the [plan] table's plan)"
+            )
+        if reference_plan and "plan" not in root.data:
+            raise ConfigError(f"{ref.where('plan')}: the reference is the plan, but there is no [plan] table")
+        if not reference_plan:
+            reference = ref.exprs("flat_outputs", {"t": t, **{p.name: p for p in params}}, length=len(u))
 
     controller = _controller(root.table("controller", required=False), len(u), len(x) + len(y))
     simulation = _simulation(root.table("simulation", required=False), len(x), len(y))
@@ -240,7 +259,34 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
             )
     state_units = tuple(sys_t.str_list("state_units", required=False, length=len(x))) or None
     input_units = tuple(sys_t.str_list("input_units", required=False, length=len(u))) or None
-    return Problem(name, source, system, cert, dmap, h, reference, t, controller, simulation, state_units, input_units)
+    plan = None
+    if "plan" in root.data:
+        if isinstance(h, sp.Symbol):
+            raise ConfigError(f"{source}: [plan] needs a numeric step h")
+        plan = plan_table(
+            root.table("plan"),
+            h,
+            len(x),
+            len(y),
+            len(u),
+            compensator_guess=simulation.initial_compensator if simulation is not None and y else None,
+        )
+    return Problem(
+        name,
+        source,
+        system,
+        cert,
+        dmap,
+        h,
+        reference,
+        t,
+        controller,
+        simulation,
+        state_units,
+        input_units,
+        plan=plan,
+        reference_plan=reference_plan,
+    )
 
 
 def _map(disc: Reader, n: int) -> DiscretizationMap:

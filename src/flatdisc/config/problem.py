@@ -1,5 +1,5 @@
 """What a config file declares: the :class:`Problem` (system, certificate, map, step,
-reference, controller, simulation) and the :class:`SimulationSpec` of its experiment."""
+reference, controller, simulation, plan) and the :class:`SimulationSpec` of its experiment."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import sympy as sp
 from ..control.spec import ControllerSpec
 from ..maps import DiscretizationMap
 from ..model.system import Certificate, ContinuousSystem
+from ..planning.spec import PlanSpec
 
 
 @dataclass(frozen=True)
@@ -40,3 +41,5 @@ class Problem:
     state_units: tuple[str, ...] | None = None
     input_units: tuple[str, ...] | None = None
     derived: bool = False  # the certificate was derived from flat outputs alone
+    plan: PlanSpec | None = None  # a [plan] table
+    reference_plan: bool = False  # [reference] plan = true: track the plan of [plan]

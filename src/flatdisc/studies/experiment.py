@@ -24,11 +24,13 @@ from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
 from ..maps.names import scheme_name
 from ..model.display import shown_latex, shown_text
+from ..planning.plan import plan
 from ..scheme.lifted import DiscreteModel, discretize
 from ..simulation.chart_diagnosis import check_initial_state
 from ..simulation.closed_loop import ClosedLoopResult, simulate
 from ..simulation.plant import Plant
 from ..simulation.verdict import tracking_verdict
+from .plan import plan_reference
 
 
 @dataclass
@@ -49,7 +51,7 @@ def _require(problem: Problem) -> None:
     missing = [
         name
         for name, val in (
-            ("[reference]", problem.reference),
+            ("[reference]", problem.reference if not problem.reference_plan else True),
             ("[controller]", problem.controller),
             ("[simulation]", problem.simulation),
         )
@@ -114,7 +116,10 @@ def run_experiment(problem: Problem, *, allow_unstable: bool = False, progress: 
     steps = int(round(sim.horizon / problem.h))  # a multiple of h: checked by the loader
     t1 = time.perf_counter()
     try:
-        ref = discrete_reference(model.linear, vc.structure, problem.reference, problem.time, steps)
+        if problem.reference_plan:  # [reference] plan = true: the [plan] table's plan
+            ref = plan_reference(plan(model, problem.plan), model, steps)
+        else:
+            ref = discrete_reference(model.linear, vc.structure, problem.reference, problem.time, steps)
     except ConfigError as exc:
         raise ConfigError(f"{problem.source}: [reference] {exc}") from None
     xi0 = np.array([*sim.initial_state, *sim.initial_compensator], dtype=float)
