@@ -6,16 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
-from ..certificate.chart_boundary import shown_boundary
-from ..certificate.derive import derive
-from ..certificate.verify import verify
-from ..config import load, read_toml
-from ..errors import ConfigError
+from .. import api
 from ..io.files import atomic_write_text
-from ..io.progress import StderrProgress
 from ..io.toml_splice import replace_table
-from ..model.display import shown_text
-from ..model.expressions import parse_expression
 from .options import output_file
 
 
@@ -30,51 +23,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import sympy as sp
-
-    problem = load(args.config)
-    system = problem.system
-    if problem.derived:
-        phi_source = _flat_outputs_text(args.config)
-        flat = None
-    else:
-        # a full certificate: derive again from its flat outputs, as a cross-check
-
-        flat = verify(system, problem.certificate).flat_outputs
-        if any(e.free_symbols & set(problem.certificate.compensator_states) for e in flat):
-            raise ConfigError(
-                f"{problem.source}: its flat outputs depend on compensator states; give flat outputs of x"
-            )
-        phi_source = [sp.sstr(e) for e in flat]
-
-    syms = {s.name: s for s in (*system.states, *system.inputs, *system.parameters)}
-    phi = [parse_expression(t, syms, where=f"{problem.source}: flat_outputs") for t in phi_source]
-    d = derive(system, phi, progress=StderrProgress())  # cached: the load above derived it already
-    vc = d.certificate
-    c = vc.certificate
-    linearization = {
-        "compensator_states": [str(s) for s in c.compensator_states],
-        "new_inputs": [str(s) for s in c.new_inputs],
-        "compensator_dynamics": [sp.sstr(e) for e in c.compensator_dynamics],
-        "feedback": [sp.sstr(e) for e in c.feedback],
-        "coordinates": [sp.sstr(e) for e in c.coordinates],
-    }
-    params = system.parameters  # printed with the numeric parameter values substituted
-    boundary, boundary_notes = shown_boundary(vc.chart_boundary, params)
-    report = {
-        "name": problem.name,
-        "verified": True,
-        "flat_outputs": [shown_text(e, params) for e in phi],
-        **linearization,
-        "compensator_dynamics": [shown_text(e, params) for e in c.compensator_dynamics],
-        "feedback": [shown_text(e, params) for e in c.feedback],
-        "coordinates": [shown_text(e, params) for e in c.coordinates],
-        "chains": list(d.chains),
-        "prolongations": d.prolongations,
-        "chart_boundary": list(boundary),
-        "chart_boundary_notes": list(boundary_notes),
-        "steps": list(d.steps),
-    }
+    result = api.derive(args.config)
+    problem, d = result.problem, result.derivation
+    c = result.certificate.certificate
+    linearization = result.linearization
+    report = result.to_dict()
     if args.write is not None:
         # the input's text with its [linearization] body replaced (its lines kept as comments) and
         # a missing [simulation] initial_compensator added: comments and layout are kept
@@ -100,11 +53,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(format_derive(report))
     return 0
-
-
-def _flat_outputs_text(path: Path) -> list[str]:
-    raw, _ = read_toml(path)
-    return list(raw["linearization"]["flat_outputs"])
 
 
 def format_derive(r: dict) -> str:
