@@ -211,3 +211,18 @@ def test_bad_input_raises_typed_errors(tmp_path):
 def test_import_stays_light():
     code = "import sys, flatdisc; assert 'matplotlib' not in sys.modules and 'control' not in sys.modules, 'heavy'"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_readme_api_example_runs(tmp_path, monkeypatch):
+    """README's "Every command as a function" block (a plain block) runs and its asserts hold."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    section = readme[readme.index("### Every command as a function") :]
+    block = re.search(r"```py\n(.*?)```", section, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    block = block.replace('"examples/', f'"{root}/examples/')
+    exec(compile(block, "README.md[api]", "exec"), {})
+    assert json.loads((tmp_path / "flatdisc-out" / "summary.json").read_text())["verdict"] == "converged"
