@@ -17,7 +17,7 @@ import flatdisc as fd
 from flatdisc.cli import bundled_example
 
 DIWOLD = bundled_example("diwold")
-TIMING_KEYS = {"timings_seconds", "seconds", "step_seconds"}
+TIMING_KEYS = {"timings_seconds", "seconds", "seconds_discretize", "step_seconds"}
 
 
 def _untimed(value):
@@ -226,3 +226,23 @@ def test_readme_api_example_runs(tmp_path, monkeypatch):
     block = block.replace('"examples/', f'"{root}/examples/')
     exec(compile(block, "README.md[api]", "exec"), {})
     assert json.loads((tmp_path / "flatdisc-out" / "summary.json").read_text())["verdict"] == "converged"
+
+
+def test_a_run_that_leaves_the_chart_is_returned_and_raised_on_request(write):
+    seed = bundled_example("seed").read_text()
+    text = seed.replace("initial_state = [0.5, 0.2, 0.1, 0.2]", "initial_state = [0.5, 0.2, -0.5, 1.0]").replace(
+        "gain = [[-10, -10, -10, 0, 0], [0, 0, 0, -10, -10]]", "gain = [[-20, -20, -20, 0, 0], [0, 0, 0, -20, -20]]"
+    )
+    result = fd.run(write(text), progress=False)
+    assert not result.complete and isinstance(result.error, fd.ChartError)
+    K = result.to_dict()["steps_completed"]
+    assert K < result.to_dict()["steps"] and result.states.shape == (5, K + 1) and result.inputs.shape == (2, K + 1)
+    assert result.to_control().success is False
+    assert "stopped: ChartError" in _short_repr(result, "seed-example")
+    with pytest.raises(fd.ChartError):
+        result.raise_for_verdict()
+    unstable = seed.replace(
+        "gain = [[-10, -10, -10, 0, 0], [0, 0, 0, -10, -10]]", "gain = [[1, 0, 0, 0, 0], [0, 0, 0, 1, 0]]"
+    )
+    with pytest.raises(fd.UnstableGainError):
+        fd.run(write(unstable, "unstable.toml"), progress=False)

@@ -55,7 +55,7 @@ class AnalyzeResult:
         return head(
             "AnalyzeResult",
             r["name"],
-            f"{r['scheme'] or 'discrete system as given'}: {self.verdict}",
+            f"verdict: {self.verdict} ({r['scheme'] or 'the discrete system as given'})",
             f"dim D_k: {r['dimensions']} (n = {r['test']['n']}); "
             + (
                 "static feedback linearizable"

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import TrackingError
+from ..maps.names import scheme_name
 from ..studies.experiment import Experiment, figure_labels, run_experiment, summary, trajectory_table, write_outputs
 from ._common import Config, as_problem, head, short
 
@@ -179,13 +180,12 @@ class RunResult:
 
     def __repr__(self) -> str:
         d = self.to_dict()
-        s = d["scheme"]
-        scheme = ", ".join(f"{k} = {v}" for k, v in s.items() if k not in ("d1", "d2"))
+        scheme = f"{scheme_name(self.problem.map)}, inverse {d['scheme']['inverse']}"
         state = "complete" if d["complete"] else f"INCOMPLETE after {d['steps_completed']} of {d['steps']} steps"
         return head(
             "RunResult",
             d["name"],
-            f"{d['steps_completed']} steps of h = {d['h']} s ({state}); scheme {scheme}",
+            f"{d['steps_completed']} steps of h = {d['h']} s ({state}); {scheme}",
             f"verdict: {d['verdict']}; final tracking error {short(d['tracking_error_final'])}",
             f"flatness residual max {d['flatness_residual_max']:.3e}; "
             f"model error max {d['model_error_max_abs']:.3e} (relative {d['relative_error_max']:.3e})",
