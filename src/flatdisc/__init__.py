@@ -10,6 +10,7 @@ from .api import (
     CompareResult,
     DeriveResult,
     ExportResult,
+    PlanResult,
     RunResult,
     SweepResult,
     analyze,
@@ -17,6 +18,7 @@ from .api import (
     compare,
     derive,
     export_code,
+    plan,
     run,
     sweep,
 )
@@ -31,6 +33,7 @@ from .errors import (
     InverseError,
     MapError,
     OutputError,
+    PlanError,
     PlantError,
     RefusalError,
     TrackingError,
@@ -38,6 +41,7 @@ from .errors import (
 )
 from .maps import Alpha, Custom, DiscretizationMap, Exact
 from .model.system import Certificate, ContinuousSystem, symbols
+from .planning import Bound, Plan, PlanSpec
 from .scheme.base import Scheme
 from .scheme.baselines import EulerScheme, RK4Scheme
 from .scheme.coordinates import Coordinates
@@ -49,6 +53,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Alpha",
     "AnalyzeResult",
+    "Bound",
     "Certificate",
     "ChartError",
     "CheckResult",
@@ -71,6 +76,10 @@ __all__ = [
     "LinearScheme",
     "MapError",
     "OutputError",
+    "Plan",
+    "PlanError",
+    "PlanResult",
+    "PlanSpec",
     "PlantError",
     "Problem",
     "RK4Scheme",
@@ -89,6 +98,7 @@ __all__ = [
     "discretize_linear",
     "export_code",
     "load",
+    "plan",
     "run",
     "sweep",
     "symbols",

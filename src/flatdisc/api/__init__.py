@@ -16,6 +16,7 @@ function           result              command
 :func:`derive`     :class:`DeriveResult`   ``flatdisc derive``
 :func:`sweep`      :class:`SweepResult`    ``flatdisc sweep``
 :func:`export_code` :class:`ExportResult`  ``flatdisc export``
+:func:`plan`       :class:`PlanResult`     ``flatdisc plan`` (also on a DiscreteModel)
 =================  ==================  ==============================================
 """
 
@@ -24,6 +25,7 @@ from ._check import CheckResult, check
 from ._compare import CompareResult, compare
 from ._derive import DeriveResult, derive
 from ._export import ExportResult, export_code
+from ._plan import PlanResult, plan
 from ._run import RunResult, run
 from ._sweep import SweepResult, sweep
 
@@ -33,6 +35,7 @@ __all__ = [
     "CompareResult",
     "DeriveResult",
     "ExportResult",
+    "PlanResult",
     "RunResult",
     "SweepResult",
     "analyze",
@@ -40,6 +43,7 @@ __all__ = [
     "compare",
     "derive",
     "export_code",
+    "plan",
     "run",
     "sweep",
 ]

@@ -224,6 +224,18 @@ class _Problem:
                 return b, code
         return self.lift(z, xi0)
 
+    def boundary_factors(self) -> tuple[VectorFunction | None, list[str]]:
+        """The chart-boundary factors of the certificate that depend on ξ alone
+        (parameters substituted), generated, with their texts."""
+        vc = self.model.certificate
+        values = vc.system.parameter_values()
+        xi = set(vc.xi)
+        facs = [f.subs(values) for f in vc.chart_boundary]
+        facs = [f for f in facs if f.free_symbols and f.free_symbols <= xi]
+        if not facs:
+            return None, []
+        return VectorFunction([vc.xi], facs, name="chart_boundary"), [sp.sstr(f) for f in facs]
+
     def psi_jacobian(self) -> VectorFunction:
         """∂ψ/∂(ξ, v), generated (parameters substituted): (…, m_u·(n_ξ + m))."""
         if self._psi_jac is None:
@@ -495,6 +507,30 @@ def _violations(prob: _Problem, c: np.ndarray) -> str:
     return text
 
 
+def _check_chart_boundary(prob: _Problem, xi: np.ndarray) -> None:
+    """A ChartError where a chart-boundary factor vanishes at a sample or changes sign
+    between two (the sampled path crossed the boundary between them)."""
+    fn, texts = prob.boundary_factors()
+    if fn is None:
+        return
+    f = fn(xi)
+    scale = 1.0 + np.abs(f).max(axis=0)
+    zero = np.abs(f) <= 1e-10 * scale
+    flip = np.zeros_like(zero)
+    flip[1:] = np.sign(f[1:]) * np.sign(f[:-1]) < 0
+    bad = zero | flip
+    if bad.any():
+        k, j = (int(c[0]) for c in np.nonzero(bad))
+        how = "vanishes" if zero[k, j] else f"changes sign between steps {k - 1} and {k}"
+        raise ChartError(
+            f"the plan reaches the chart boundary: {texts[j]} {how}",
+            step=k,
+            time=k * prob.model.h,
+            state=xi[k],
+            code=ChartExit.SINGULAR_INVERSE,
+        )
+
+
 def _worst_bound(prob: _Problem, sig: dict[str, np.ndarray]) -> str:
     """The most violated bound (beyond FEASIBILITY_TOL) as text, or ""."""
     worst, text = 0.0, ""
@@ -526,6 +562,7 @@ def _finish(prob, spec, fam, w, eta, z, xi, xi0, xiN, cost_free, solver, iterati
             state=xi[k],
             code=ChartExit(int(code[k])),
         )
+    _check_chart_boundary(prob, xi)
     err0 = float(np.abs(xi[0] - xi0).max() / (1 + np.abs(xi0).max()))
     errN = float(np.abs(xi[-1] - xiN).max() / (1 + np.abs(xiN).max()))
     if max(err0, errN) > BOUNDARY_TOL:
