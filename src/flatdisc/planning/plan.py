@@ -36,7 +36,7 @@ from ..scheme.codegen import VectorFunction
 from ..scheme.lifted import DiscreteModel
 from .basis import AffineFamily, affine_family, minimise
 from .parametrization import boundary_conditions, cost_matrix, parametrize
-from .spec import Bound, PlanSpec
+from .spec import MAX_BOUNDED_DECISIONS, Bound, PlanSpec
 
 __all__ = ["ActiveBound", "Plan", "plan", "plan_spec"]
 
@@ -334,11 +334,19 @@ def plan(
     cost_free = float(np.sum((prob.G @ fam.eta(w)) ** 2))
     eta = fam.eta(w)
     z = prob.par.states(eta)
+    if progress:
+        progress(f"least squares solved ({fam.dof} decisions); lifting {len(z)} samples through Φ⁻¹")
     xi, code = prob.lift(z, xi0)
     solver, iterations = "least squares", 0
     if spec.bounds and fam.dof == 0:
         solver = "unique (no free decisions: the bounds are only checked)"
     elif spec.bounds:
+        if fam.dof > MAX_BOUNDED_DECISIONS:
+            raise ConfigError(
+                f"a bounded plan with {fam.dof} decisions is beyond the dense SLSQP solver "
+                f"(at most {MAX_BOUNDED_DECISIONS}): use basis = 'bspline' (the default with bounds) "
+                "or fewer coefficients"
+            )
         if (code != ChartExit.OK).any():
             raise _chart_failure(prob, xi, z, code, "unconstrained plan (the start of the bounded solve)")
         w, xi, solver, iterations = _bounded(prob, fam, w, xi, xi0, progress)

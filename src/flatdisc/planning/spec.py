@@ -9,6 +9,8 @@ from dataclasses import dataclass
 from ..errors import ConfigError
 
 COSTS = ("input", "smooth")
+MAX_PLAN_STEPS = 200_000  # the sparse direct solve stays within seconds and ~1 GB below this
+MAX_BOUNDED_DECISIONS = 2_000  # SLSQP is dense: O(decisions³) per iteration
 BASES = ("auto", "free", "polynomial", "bspline")
 
 
@@ -66,6 +68,8 @@ class PlanSpec:
             raise ConfigError(f"plan basis must be one of {', '.join(BASES)}, not {self.basis!r}")
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
             raise ConfigError(f"plan steps must be a positive integer, not {self.steps!r}")
+        if self.steps > MAX_PLAN_STEPS:
+            raise ConfigError(f"plan steps = {self.steps} exceeds the limit of {MAX_PLAN_STEPS} samples")
         if self.coefficients is not None and (
             isinstance(self.coefficients, bool) or not isinstance(self.coefficients, int) or self.coefficients < 1
         ):
