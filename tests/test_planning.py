@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import flatdisc as fd
+from flatdisc.cli import bundled_example
 from flatdisc.config import from_dict
 from flatdisc.planning.parametrization import cost_matrix, parametrize
 from flatdisc.planning.plan import plan
@@ -252,3 +253,22 @@ def _gain(model):
     import control
 
     return -np.asarray(control.place(model.linear.A_h, model.linear.B_h, [0.8, 0.82, 0.84, 0.86]))
+
+
+def shipped_with_plan():
+    return sorted(p.stem for p in bundled_example("seed").parent.glob("*.toml") if "[plan]" in p.read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", shipped_with_plan())
+def test_every_shipped_plan_is_exact_and_lands_near_the_goal_in_open_loop(name):
+    r = fd.plan(bundled_example(name))
+    d = r.to_dict()
+    spec = r.plan.spec
+    assert np.allclose(r.plan.xi[0][: len(spec.start)], spec.start, atol=1e-9)
+    assert np.allclose(r.plan.xi[-1][: len(spec.goal)], spec.goal, atol=1e-9)
+    assert d["fh_residual_max"] < 1e-10 and d["bound_violation_max"] <= 1e-7
+    # the model holds v, the plant u: the open loop misses by O(h), a small fraction of the move
+    move = np.linalg.norm(np.subtract(spec.goal, spec.start)[: r.plan.n_x])
+    assert d["open_loop"]["complete"] and d["open_loop"]["end_point_error_norm"] < 0.01 * move
+    assert d["tracking"]["verdict"] == "converged"
