@@ -14,10 +14,10 @@ import numpy as np
 import sympy as sp
 
 from ..certificate.verify import VerifiedCertificate, verify
-from ..config import Problem, load
+from ..config import Problem
 from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
 from ..control.reference import DiscreteReference, discrete_reference
-from ..errors import ChartError, ConfigError
+from ..errors import ConfigError
 from ..figures.labels import reset_text
 from ..figures.run import figure_png
 from ..io.files import csv_text, json_text, write_files
@@ -253,13 +253,3 @@ def write_outputs(exp: Experiment, out_dir: Path) -> dict[str, Any]:
     text = json_text(summ)
     write_files(out_dir, {"trajectory.csv": table, "figure.png": png, "summary.json": text})
     return summ
-
-
-def run_config(path: Path, out_dir: Path, *, allow_unstable: bool = False) -> tuple[dict[str, Any], ChartError | None]:
-    """Load, run and write; returns the summary and the chart error that ended it, if any."""
-    t0 = time.perf_counter()
-    problem = load(path)
-    load_seconds = time.perf_counter() - t0
-    exp = run_experiment(problem, allow_unstable=allow_unstable)
-    exp.timings = {"load": load_seconds, **exp.timings}
-    return write_outputs(exp, out_dir), exp.result.error
