@@ -288,7 +288,7 @@ def format_report(rep: dict[str, Any]) -> str:
         f"  point (x, u): ({', '.join(t['point'])})",
     ]
     if t["parameters"]:
-        lines.append("  parameters: " + ", ".join(f"{k} = {v}" for k, v in t["parameters"].items()))
+        lines.append("  parameters: " + ", ".join(f"{k} = {_decimal(v)}" for k, v in t["parameters"].items()))
     for note in t["notes"]:
         lines.append(f"  note: {note}")
     for reason in rep.get("undecided_reasons", []):
@@ -321,3 +321,12 @@ def format_report(rep: dict[str, Any]) -> str:
         )
     lines.append(f"  time: {rep['seconds']:.2f} s (the whole analysis)")
     return "\n".join(lines)
+
+
+def _decimal(value: str) -> str:
+    """A parameter's exact value as the decimal it came from (``1/2`` → ``0.5``; the exact
+    rational is kept in --json)."""
+    try:
+        return f"{float(sp.Rational(value)):.15g}"
+    except (TypeError, ValueError):
+        return value

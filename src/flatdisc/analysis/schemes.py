@@ -25,6 +25,7 @@ from ..certificate.verify import VerifiedCertificate, verify
 from ..config import Problem
 from ..errors import ConfigError, RefusalError
 from ..maps import DiscretizationMap
+from ..maps.names import scheme_name
 from ..model.display import shown_text
 from ..model.expressions import as_expr
 from ..model.system import ContinuousSystem
@@ -223,7 +224,7 @@ def flat_system(
 
         return evaluate
 
-    label = f"flat ({_map_text(dmap)})"
+    label = f"flat, {scheme_name(dmap)}"
     return DiscreteSystem(
         xi,
         v,
@@ -251,12 +252,6 @@ def _float_newton(Phi: Evaluator, zn: np.ndarray, x: np.ndarray) -> np.ndarray |
             return x
         x = x - np.linalg.solve(J, r)
     return None
-
-
-def _map_text(dmap: DiscretizationMap) -> str:
-    p = dmap.params()
-    extra = ", ".join(f"{k}={val}" for k, val in p.items() if k != "map")
-    return f"{p['map']}" + (f" ({extra})" if extra else "")
 
 
 def discretize_problem(

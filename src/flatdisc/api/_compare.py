@@ -8,13 +8,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import sympy as sp
 
 from ..certificate.verify import VerifiedCertificate
 from ..config import Problem
 from ..errors import InputError
 from ..io.files import finite_json
 from ..io.progress import Progress, StderrProgress
+from ..model.display import shown_latex
 from ..studies.compare import SchemeResult, total_ticks
 from ..studies.compare import compare as compare_schemes
 from ..studies.comparison import _order_text as order_text
@@ -141,5 +141,5 @@ def compare(config: Config | None = None, *, levels: int = 5, progress: bool = T
         finally:
             if bar is not None:
                 bar.close()
-    flat_names = [sp.latex(e) for e in vc.flat_outputs]
+    flat_names = [shown_latex(e, problem.system.parameters) for e in vc.flat_outputs]
     return CompareResult(problem, vc, results, int(levels), time.perf_counter() - t0, flat_names)

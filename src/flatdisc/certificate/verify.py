@@ -26,6 +26,7 @@ import sympy as sp
 from sympy.matrices.exceptions import NonInvertibleMatrixError
 
 from ..errors import ConfigError, FlatnessError
+from ..model.display import shown
 from ..model.system import Certificate, ContinuousSystem
 from .algebraize import Algebraizer
 from .chart_boundary import chart_boundary
@@ -89,18 +90,26 @@ def _tuple_latex(symbols) -> str:
 
 
 def certificate_latex(vc: VerifiedCertificate) -> str:
-    """LaTeX of a verified certificate (see :meth:`VerifiedCertificate._repr_latex_`)."""
-    col = sp.latex
+    """LaTeX of a verified certificate (see :meth:`VerifiedCertificate._repr_latex_`),
+    numeric parameters shown by their values (:func:`flatdisc.model.display.shown`)."""
+    params = vc.system.parameters
+
+    def col(e):
+        if isinstance(e, sp.MatrixBase):
+            return sp.latex(e.applyfunc(lambda c: shown(c, params)))
+        return sp.latex(shown(e, params))
+
     u = vc.system.inputs
     rows = [
         rf"\xi &= {_tuple_latex(vc.xi)}, \quad v = {_tuple_latex(vc.v)}",
         rf"\dot{{\xi}} = F(\xi, v) &= {col(sp.Matrix(vc.F))}",
         rf"z = \Phi(\xi) &= {col(sp.Matrix(vc.phi))}, \quad \dot z = A z + B v, \quad A = {col(vc.A)}, \; B = {col(vc.B)}",
         rf"{_tuple_latex(u)} = \psi(\xi, v) &= {col(sp.Matrix(vc.psi))}",
-        rf"\text{{flat outputs}} &= {_tuple_latex(vc.flat_outputs)}, \quad \text{{chains }} {_tuple_latex(vc.kappa)}",
+        rf"\text{{flat outputs}} &= {col(sp.Matrix([vc.flat_outputs]))}, \quad \text{{chains }} {_tuple_latex(vc.kappa)}",
     ]
-    if vc.chart_boundary:
-        rows.append(r"\text{chart} &: " + r", \; ".join(rf"{col(b)} \neq 0" for b in vc.chart_boundary))
+    boundary = [b for b in vc.chart_boundary if not shown(b, params).is_number]
+    if boundary:
+        rows.append(r"\text{chart} &: " + r", \; ".join(rf"{col(b)} \neq 0" for b in boundary))
     rows.append(rf"&\text{{verified ({vc.method})}}")
     return "$$\\begin{aligned}\n" + " \\\\\n".join(rows) + "\n\\end{aligned}$$"
 

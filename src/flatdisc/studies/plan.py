@@ -30,6 +30,7 @@ from ..figures.plan import plan_figure_png
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
 from ..maps.names import scheme_name
+from ..model.display import shown_latex
 from ..planning.plan import Plan, plan
 from ..scheme.lifted import DiscreteModel, discretize
 from ..simulation.closed_loop import ClosedLoopResult, simulate
@@ -314,7 +315,7 @@ def figure_labels(study: PlanStudy) -> dict[str, Any]:
         "title": plan_title(study),
         "state_names": [sp.latex(s) for s in (*vc.system.states, *c.compensator_states)],
         "input_names": [sp.latex(s) for s in vc.system.inputs],
-        "flat_names": [sp.latex(e) for e in vc.flat_outputs],
+        "flat_names": [shown_latex(e, vc.system.parameters) for e in vc.flat_outputs],
         "state_units": study.state_units,
         "input_units": study.input_units,
     }
