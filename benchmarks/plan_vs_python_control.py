@@ -17,10 +17,14 @@ Per h it prints:
 - the distance between the discrete plan and the continuous one sampled at t = kh:
   max_k ‖(x, y)[k] − (x, y)(kh)‖₂ (position), max_k ‖(x, y, θ)[k] − (x, y, θ)(kh)‖∞
   (state) and max_{k<N} |u_j[k] − u_j(kh)| for the speed and the steering angle, with
-  the observed order log2(e(2h)/e(h));
-- the end-point error ‖(x, y, θ)(Tf) − xf‖₂ when each plan's inputs are applied to the
-  plant x' = f(x, u) by zero-order hold (flatdisc: u[k]; python-control: u(kh) held over
-  [kh, (k+1)h)), with solve_ivp (RK45, rtol 1e-10, atol 1e-12; flatdisc's ``Plant``);
+  the observed order log2(e(2h)/e(h)); and the position error against the continuous
+  plan with its lateral motion delayed by d, (x(kh), y(kh − d)), d = h/2 for the exact
+  map and h for α = 0 (v[0] = v[N] = 0 fix η[0..2] and η[N..N+2], centred one sample
+  after each end; η = x − (h/2)ẋ for the exact map, η = x for α = 0);
+- the end-point error ‖(x, y, θ)(Tf) − xf‖₂ and the largest deviation from the planner's
+  own states, max_k ‖(x, y, θ)(kh) − planned‖∞, when each plan's inputs are applied to
+  the plant x' = f(x, u) by zero-order hold (flatdisc: u[k]; python-control: u(kh) held
+  over [kh, (k+1)h)), with solve_ivp (RK45, rtol 1e-10, atol 1e-12; flatdisc's ``Plant``);
   once, python-control's continuous u(t) applied exactly (the continuous reference);
 - median wall times: flatdisc's ``discretize`` (the model build) and ``plan``,
   python-control's ``point_to_point`` (and its ``eval`` at the N + 1 sample times), and the
@@ -283,6 +287,7 @@ def report(rows: list[Row], once: dict[str, float], reps: int) -> str:
     """The Markdown tables and their notes."""
     prev: dict[str, Row] = {}
     acc, ol = [], []
+    cells: dict[tuple[str, float], dict[str, str]] = {}
     for r in rows:
         q = prev.get(r.scheme)
 
@@ -294,11 +299,14 @@ def report(rows: list[Row], once: dict[str, float], reps: int) -> str:
             [r.scheme, f"{r.h:g}", str(r.steps), cell("pos"), cell("state"), cell("speed"), cell("steer")]
             + [f"{cell('pos_delayed')}, {delay}"]
         )
-        ol.append([r.scheme, f"{r.h:g}", cell("end_fd"), cell("dev_fd"), cell("end_pc"), cell("dev_pc")])
+        cells[(r.scheme, r.h)] = {a: cell(a) for a in ("end_fd", "dev_fd", "end_pc", "dev_pc")}
         prev[r.scheme] = r
     by_h: dict[float, dict[str, Row]] = {}
     for r in rows:
         by_h.setdefault(r.h, {})[r.scheme] = r
+    for h in by_h:
+        e, a = cells[("exact", h)], cells[("α = 0", h)]
+        ol.append([f"{h:g}", e["end_fd"], a["end_fd"], e["dev_fd"], a["dev_fd"], e["end_pc"], e["dev_pc"]])
     p2p = once["p2p"]
     timing = []
     for h, d in by_h.items():
@@ -336,10 +344,11 @@ def report(rows: list[Row], once: dict[str, float], reps: int) -> str:
         "",
         table(
             [
-                "flatdisc map",
                 "h [s]",
-                "flatdisc u[k]: end-point error",
-                "flatdisc u[k]: max deviation",
+                "flatdisc u[k], exact: end-point error",
+                "flatdisc u[k], α = 0: end-point error",
+                "flatdisc u[k], exact: max deviation",
+                "flatdisc u[k], α = 0: max deviation",
                 "python-control u(kh): end-point error",
                 "python-control u(kh): max deviation",
             ],
