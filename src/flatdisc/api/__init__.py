@@ -6,18 +6,18 @@ draws a figure, and a concise ``repr``. (``export_code``, not ``export``: the na
 ``flatdisc.export`` is the C generator's package.) The commands of :mod:`flatdisc.commands` are thin
 shells over these functions.
 
-=================  ==================  ==============================================
-function           result              command
-=================  ==================  ==============================================
-:func:`check`      :class:`CheckResult`    ``flatdisc check`` (LaTeX in Jupyter)
-:func:`run`        :class:`RunResult`      ``flatdisc run`` (``to_control()``)
-:func:`compare`    :class:`CompareResult`  ``flatdisc compare``
-:func:`analyze`    :class:`AnalyzeResult`  ``flatdisc analyze``
-:func:`derive`     :class:`DeriveResult`   ``flatdisc derive``
-:func:`sweep`      :class:`SweepResult`    ``flatdisc sweep``
-:func:`export_code` :class:`ExportResult`  ``flatdisc export``
-:func:`plan`       :class:`PlanResult`     ``flatdisc plan`` (also on a DiscreteModel)
-=================  ==================  ==============================================
+===================  ======================  ===========================================
+function             result                  command
+===================  ======================  ===========================================
+:func:`check`        :class:`CheckResult`    ``flatdisc check`` (LaTeX in Jupyter)
+:func:`run`          :class:`RunResult`      ``flatdisc run`` (``to_control()``)
+:func:`plan`         :class:`PlanResult`     ``flatdisc plan`` (also on a DiscreteModel)
+:func:`compare`      :class:`CompareResult`  ``flatdisc compare``
+:func:`analyze`      :class:`AnalyzeResult`  ``flatdisc analyze``
+:func:`derive`       :class:`DeriveResult`   ``flatdisc derive``
+:func:`sweep`        :class:`SweepResult`    ``flatdisc sweep``
+:func:`export_code`  :class:`ExportResult`   ``flatdisc export``
+===================  ======================  ===========================================
 """
 
 from ._analyze import AnalyzeResult, analyze
