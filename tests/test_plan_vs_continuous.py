@@ -96,3 +96,19 @@ def test_polynomial_plan_converges_to_the_continuous_quintic(certificate, dmap, 
     orders_delayed = np.log2(delayed[:-1] / delayed[1:])
     assert np.all((orders_delayed > 1.9) & (orders_delayed < 2.1)), orders_delayed  # measured 2.00
     assert delayed[-1] < 1e-2 * errors[-1]
+
+
+def test_readme_planning_example_runs(monkeypatch, capsys):
+    """README's "Point-to-point planning" Python block (a plain block) runs and its asserts hold."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    section = readme[readme.index("### Point-to-point planning") :]
+    block = re.search(r"```py\n(.*?)```", section, re.S).group(1)
+    monkeypatch.chdir(root)
+    exec(compile(block, "README.md[plan]", "exec"), {})
+    # the printed end-point error of the open loop: within 1e-3 of the 4 m lane change, and not
+    # zero: the plant holds u = (speed, δ) over a sample where the model holds v
+    assert 1e-4 < float(capsys.readouterr().out.split()[-1]) < 1e-3
