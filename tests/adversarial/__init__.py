@@ -1,0 +1,1 @@
+"""The standing adversarial corpus: hostile and careless input, one file per area (see corpus.py)."""
