@@ -272,3 +272,22 @@ def test_every_shipped_plan_is_exact_and_lands_near_the_goal_in_open_loop(name):
     move = np.linalg.norm(np.subtract(spec.goal, spec.start)[: r.plan.n_x])
     assert d["open_loop"]["complete"] and d["open_loop"]["end_point_error_norm"] < 0.01 * move
     assert d["tracking"]["verdict"] == "converged"
+
+
+def test_smooth_cost_plan_equals_a_direct_kkt_solve(unicycle):
+    """The smooth-cost plan against an independent dense solve of min ‖D η‖² subject to the
+    fixed entries (KKT system built here with numpy.diff, not with the planner's matrices)."""
+    N = 30
+    p = plan(unicycle, START, GOAL, N, cost="smooth")
+    h, T = unicycle.h, unicycle.linear.structure.T
+    z0, zN = unicycle.phi(np.array(START)), unicycle.phi(np.array(GOAL))
+    f0, fN = T @ z0, T @ zN  # (η1[0], η1[1], η2[0], η2[1]) at both ends: chains (2, 2)
+    for i in range(2):
+        L = N + 2
+        D = np.diff(np.eye(L), 3, axis=0) / h**3
+        fixed = [0, 1, N, N + 1]
+        vals = [f0[2 * i], f0[2 * i + 1], fN[2 * i], fN[2 * i + 1]]
+        E = np.eye(L)[fixed]
+        K = np.block([[2 * D.T @ D, E.T], [E, np.zeros((4, 4))]])
+        eta = np.linalg.solve(K, np.concatenate([np.zeros(L), vals]))[:L]
+        assert np.allclose(p.eta[:, i], eta[: N + 1], rtol=1e-9, atol=1e-9)
