@@ -27,6 +27,7 @@ from .config import Problem, load
 from .errors import (
     ChartError,
     ConfigError,
+    ExpressionTypeError,
     FlatdiscError,
     FlatnessError,
     InputError,
@@ -67,6 +68,7 @@ __all__ = [
     "DiscretizationMap",
     "EulerScheme",
     "Exact",
+    "ExpressionTypeError",
     "ExportResult",
     "FlatdiscError",
     "FlatnessError",

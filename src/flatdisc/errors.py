@@ -33,6 +33,13 @@ class OutputError(InputError):
     """An output file or folder cannot be written (exit code 2)."""
 
 
+class ExpressionTypeError(InputError, TypeError):
+    """A Python value given where flatdisc takes a SymPy expression (or a symbol) is not
+    one: a ``str`` above all, which is never evaluated (SymPy's ``sympify`` would ``eval``
+    it); text goes through :func:`flatdisc.model.expressions.parse_expression`. Also a
+    :class:`TypeError`, as Python's own type errors (exit code 2)."""
+
+
 class RefusalError(FlatdiscError):
     """The input is well formed but the mathematics refuses it: exit code 3."""
 

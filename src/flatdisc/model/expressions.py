@@ -16,7 +16,7 @@ from collections.abc import Callable, Mapping
 
 import sympy as sp
 
-from ..errors import ConfigError, InputError
+from ..errors import ConfigError, ExpressionTypeError
 
 FUNCTIONS: dict[str, Callable[..., sp.Expr]] = {
     "sin": sp.sin,
@@ -95,18 +95,18 @@ def parse_expression(
 def as_expr(value: object) -> sp.Expr:
     """A SymPy object or a real number as a SymPy expression (integers and fractions
     exactly, a float as SymPy's Float of the same value); a string or any other object is an
-    :class:`~flatdisc.errors.InputError`: text is parsed only by :func:`parse_expression`, never by ``sympify``."""
+    :class:`~flatdisc.errors.ExpressionTypeError` (an InputError and a TypeError): text is parsed only by :func:`parse_expression`, never by ``sympify``."""
     if isinstance(value, sp.Basic):
         return value  # type: ignore[return-value]
     if isinstance(value, bool):
-        raise InputError("a bool is not an expression")
+        raise ExpressionTypeError("a bool is not an expression")
     if isinstance(value, numbers.Integral):
         return sp.Integer(int(value))
     if isinstance(value, numbers.Rational):
         return sp.Rational(int(value.numerator), int(value.denominator))
     if isinstance(value, numbers.Real):
         return sp.Float(float(value))
-    raise InputError(
+    raise ExpressionTypeError(
         f"expected a SymPy expression or a number, got {type(value).__name__} (text is parsed by parse_expression)"
     )
 
