@@ -8,6 +8,11 @@ expression per component in ``q1 … qn`` and ``w1 … wn``. The map is checked 
 symbolically, and must be affine, D_j = q + M_j w, so that the discretized linear
 system stays linear (the Theorem's part (i)); a map that fails is a :class:`MapError`.
 Its linear pair (A_h, B_h) is the general formula of :func:`flatdisc.maps.base.pair_from_matrices`.
+
+The expressions are SymPy objects (or numbers), ``q`` and ``w`` SymPy symbols: a ``str`` is
+an :class:`~flatdisc.errors.ExpressionTypeError` (a TypeError), never evaluated; the TOML
+``[discretization] d1/d2`` texts go through the restricted parser of
+:func:`flatdisc.model.expressions.parse_expression` before they reach this class.
 """
 
 from __future__ import annotations
@@ -17,7 +22,8 @@ from collections.abc import Sequence
 import numpy as np
 import sympy as sp
 
-from ..errors import MapError
+from ..errors import ExpressionTypeError, MapError
+from ..model.expressions import as_expr
 from .base import DiscretizationMap
 
 
@@ -35,7 +41,8 @@ class Custom(DiscretizationMap):
         *,
         source: str = "custom map",
     ) -> None:
-        d1, d2, q, w = list(d1), list(d2), list(q), list(w)
+        d1, d2 = _expressions(d1, "d1"), _expressions(d2, "d2")
+        q, w = _symbols(q, "q"), _symbols(w, "w")
         if not (len(d1) == len(d2) == len(q) == len(w)) or not d1:
             raise MapError(
                 f"{source}: d1, d2 need one expression per component (got {len(d1)} and {len(d2)} "
@@ -77,6 +84,8 @@ class Custom(DiscretizationMap):
         cls, d1: sp.Expr, d2: sp.Expr, q: sp.Symbol, w: sp.Symbol, n: int, *, source: str = "custom map"
     ) -> Custom:
         """The scalar map (d1, d2)(q, w) applied to each of n components."""
+        d1, d2 = as_expr(d1), as_expr(d2)
+        (q,), (w,) = _symbols([q], "q"), _symbols([w], "w")
         qs = sp.symbols(f"q1:{n + 1}", real=True)
         ws = sp.symbols(f"w1:{n + 1}", real=True)
         return cls(
@@ -101,3 +110,31 @@ class Custom(DiscretizationMap):
 
     def params(self) -> dict[str, object]:
         return {"map": "custom", "d1": [sp.sstr(e) for e in self.d1], "d2": [sp.sstr(e) for e in self.d2]}
+
+
+def _expressions(values: Sequence[sp.Expr], what: str) -> list[sp.Expr]:
+    """The components of ``d1``/``d2`` as SymPy expressions; a str (or a sequence of str)
+    is an :class:`ExpressionTypeError`, never sympified."""
+    return [as_expr(e) for e in _items(values, what, "expressions")]
+
+
+def _symbols(values: Sequence[sp.Symbol], what: str) -> list[sp.Symbol]:
+    """``q``/``w`` as a list of SymPy symbols; anything else is an :class:`ExpressionTypeError`."""
+    out = _items(values, what, "symbols")
+    bad = [type(s).__name__ for s in out if not isinstance(s, sp.Symbol)]
+    if bad:
+        raise ExpressionTypeError(f"Custom: {what} must hold SymPy symbols, got {', '.join(bad)}")
+    return out
+
+
+def _items(values: object, what: str, kind: str) -> list:
+    """``values`` as a list; a str, bytes or a non-iterable is an :class:`ExpressionTypeError`."""
+    try:
+        if isinstance(values, (str, bytes)):
+            raise TypeError
+        return list(values)  # type: ignore[call-overload]
+    except TypeError:
+        raise ExpressionTypeError(
+            f"Custom: {what} must be a sequence of SymPy {kind}, got {type(values).__name__} "
+            "(text is parsed by flatdisc.model.expressions.parse_expression)"
+        ) from None
