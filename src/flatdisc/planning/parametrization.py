@@ -172,4 +172,6 @@ def cost_matrix(par: FlatParametrization, cost: str, h: float, weights: np.ndarr
         left = sps.csr_matrix((D.shape[0], par.offsets[i]))
         right = sps.csr_matrix((D.shape[0], par.size - par.offsets[i] - length))
         blocks.append(sps.hstack([left, D / h**r, right]))
+    if not blocks:  # every sequence is fixed by the boundary: no difference of that order exists
+        return sps.csr_matrix((0, par.size))
     return sps.csr_matrix(sps.vstack(blocks))

@@ -391,6 +391,8 @@ def _bounded(
     # conditioned, where in w it is as ill-conditioned as the κ-th differences of η
     GPd = G_P = prob.G @ P
     GPd = np.asarray(G_P.toarray() if hasattr(G_P, "toarray") else G_P)
+    if GPd.shape[0] < dof:
+        raise ConfigError("the planning cost does not determine every decision (fewer cost rows than decisions)")
     scale = float(np.abs(GPd).max()) or 1.0
     _, R = np.linalg.qr(GPd / scale, mode="reduced")
     if np.abs(np.diag(R)).min(initial=1.0) < 1e-13 * np.abs(np.diag(R)).max(initial=1.0):
