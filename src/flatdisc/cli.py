@@ -10,12 +10,13 @@ import argparse
 import importlib
 import os
 import sys
+import traceback
 import warnings
-from collections.abc import Sequence
-from typing import NoReturn
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn, TextIO
 
 from . import __version__
-from .errors import FlatdiscError
+from .errors import FlatdiscError, OutputError
 from .examples_path import bundled_example
 
 __all__ = ["bundled_example", "main"]
@@ -47,7 +48,72 @@ def one_line(message: str) -> str:
     return "; ".join(parts)
 
 
+class _StdoutError(OutputError):
+    """Internal: standard output cannot be written (printed as an OutputError)."""
+
+
+class _Stdout:
+    """sys.stdout during a command: a failed write or flush (a full disk or ``/dev/full``,
+    a closed descriptor) is an :class:`OutputError` (exit 2) instead of an OSError, so the
+    command ends with one line on stderr. A vanished reader (BrokenPipeError) stays what it
+    is: :func:`main` stops quietly then, as Unix tools do."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        return self._guard(self._stream.write, text)
+
+    def flush(self) -> None:
+        self._guard(self._stream.flush)
+
+    def _guard(self, fn: Callable[..., Any], *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except BrokenPipeError:
+            raise
+        except (OSError, ValueError) as exc:  # ValueError: I/O operation on a closed file
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            raise _StdoutError(f"cannot write to standard output: {reason}") from None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+def _discard_stdout(stream: TextIO) -> None:
+    """Point the descriptor of ``stream`` at /dev/null, so that the interpreter's final
+    flush of what is still buffered cannot fail a second time (and print a traceback)
+    after the error line."""
+    try:
+        fd = stream.fileno()
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, fd)
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _error(exc: BaseException, debug: bool, kind: str, message: str, code: int) -> int:
+    """Print the one error line (with ``--debug`` after the traceback) and return ``code``:
+    ``--debug`` shows where an error came from, it does not change the exit code."""
+    if debug:
+        traceback.print_exception(exc)
+    print(f"flatdisc: error: {kind}: {message}", file=sys.stderr)
+    return code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; the exit code (0, 2 bad input, 3 a mathematical refusal, 130
+    interrupted). Every failure is one line on stderr; ``--debug`` adds the traceback
+    and NumPy's warnings, with the same exit code."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C while importing the commands or while parsing
+        print("flatdisc: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     if debug:
@@ -56,30 +122,43 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
         return int(exc.code or 0)
+    if sys.stdout is None:  # started with descriptor 1 closed (`flatdisc … >&-`)
+        return _error(
+            OutputError("standard output is closed"),
+            False,
+            "OutputError",
+            "cannot write to standard output: it is closed",
+            2,
+        )
+    stdout = sys.stdout
+    sys.stdout = _Stdout(stdout)  # type: ignore[assignment]
     try:
         with warnings.catch_warnings():
             if not debug:
                 # numerical warnings are noise on a terminal: every result is checked for
                 # finiteness and a failure is reported as a typed error instead
                 warnings.simplefilter("ignore", RuntimeWarning)
-            return args.func(args)
+            code = args.func(args)
+            sys.stdout.flush()  # a full disk is found here, not at the interpreter's exit
+            return code
     except FlatdiscError as exc:
-        if debug:
-            raise
-        print(f"flatdisc: error: {type(exc).__name__}: {one_line(str(exc))}", file=sys.stderr)
-        return exc.exit_code
-    except MemoryError:
-        if debug:
-            raise
-        print("flatdisc: error: MemoryError: the problem is too large for this machine's memory", file=sys.stderr)
-        return 2
+        kind = type(exc).__name__
+        if isinstance(exc, _StdoutError):
+            _discard_stdout(stdout)
+            kind = "OutputError"
+        return _error(exc, debug, kind, one_line(str(exc)), exc.exit_code)
+    except MemoryError as exc:
+        return _error(exc, debug, "MemoryError", "the problem is too large for this machine's memory", 2)
     except KeyboardInterrupt:
         print("flatdisc: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         # the reader (e.g. `| head`) went away: stop quietly, as Unix tools do
-        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps interpreter shutdown from failing again
+        _discard_stdout(stdout)
         return 0
+    finally:
+        if isinstance(sys.stdout, _Stdout):
+            sys.stdout = stdout
 
 
 if __name__ == "__main__":

@@ -3,6 +3,8 @@ templates shipped with the package (``export/templates/*.c``)."""
 
 from __future__ import annotations
 
+import re
+import unicodedata
 from collections.abc import Mapping, Sequence
 from importlib import resources
 from string import Template
@@ -13,6 +15,7 @@ from sympy.printing.c import C99CodePrinter
 from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
 from ..errors import ConfigError
+from ..model.expressions import as_expr
 from ..scheme.codegen import FloatRepr, straight_line
 
 
@@ -41,9 +44,38 @@ class Printer(FloatRepr, C99CodePrinter):
         return super()._print_Pow(expr)
 
 
-def comment(text: str) -> str:
-    """``text`` safe inside a C comment."""
-    return text.replace("*/", "* /")
+#: Unicode categories never copied into generated C: controls (newline, CR, tab, NUL …),
+#: format characters (bidirectional overrides, zero-width joiners), line and paragraph
+#: separators, surrogates, private-use and unassigned code points
+_UNSAFE_CATEGORIES = frozenset({"Cc", "Cf", "Zl", "Zp", "Cs", "Co", "Cn"})
+
+
+def comment(text: object) -> str:
+    """``text`` (user-supplied: a name, a unit, an expression's text) safe inside a C
+    comment ``/* … */`` on one line, compiled with ``-std=c99`` (trigraphs on) and
+    ``-Wall -Wextra -Werror``:
+
+    - no line break or other control/format character: each becomes ``<U+XXXX>``, so no
+      text can start a new line (a ``#include``, a ``#define``) or hide with bidi controls;
+    - no backslash (``\\`` becomes ``<backslash>``): a backslash before a line end would
+      splice the next line into this one;
+    - no trigraph: ``??`` becomes ``? ?`` (``??/`` is a backslash under ``-std=c99``);
+    - no ``*/`` (ends the comment) and no ``/*`` (``-Wcomment``): a space between the two.
+
+    The result is the same text for everything else (ASCII and printable Unicode)."""
+    out = []
+    for ch in str(text):
+        if ch == "\\":
+            out.append("<backslash>")
+        elif unicodedata.category(ch) in _UNSAFE_CATEGORIES:
+            out.append(f"<U+{ord(ch):04X}>")
+        else:
+            out.append(ch)
+    safe = "".join(out)
+    safe = re.sub(r"\?(?=\?)", "? ", safe)
+    while "*/" in safe or "/*" in safe:
+        safe = safe.replace("*/", "* /").replace("/*", "/ *")
+    return safe
 
 
 class Body:
@@ -56,6 +88,7 @@ class Body:
 
     def block(self, targets: Sequence[str], exprs: Sequence[sp.Expr], *, indent: str = "    ") -> list[str]:
         """``const double tK_i = …;`` temporaries, then ``target = …;`` for each target."""
+        _require_array_symbols(exprs)
         self.count += 1
         repl, reduced = straight_line(exprs, sp.numbered_symbols(f"t{self.count}_"))
         try:
@@ -75,9 +108,29 @@ class Body:
         return True
 
 
+class CArrayElement(sp.Symbol):
+    """The C array element ``name[i]`` (a function argument or a local array of the
+    generated code) standing for a symbol of the model. The only symbols the printer may
+    write: no identifier of the generated C comes from a user-supplied name."""
+
+
 def array_syms(syms: Sequence[sp.Symbol], name: str) -> dict[sp.Symbol, sp.Symbol]:
-    """sᵢ ↦ the C array element ``name[i]``."""
-    return {s: sp.Symbol(f"{name}[{i}]") for i, s in enumerate(syms)}
+    """sᵢ ↦ the C array element ``name[i]`` (``name`` one of the generated code's own arrays)."""
+    assert re.fullmatch(r"[a-z][a-z_]*", name), name
+    return {s: CArrayElement(f"{name}[{i}]") for i, s in enumerate(syms)}
+
+
+def _require_array_symbols(exprs: Sequence[sp.Expr]) -> None:
+    """A :class:`ConfigError` if an expression to be printed still holds a symbol that is
+    not a :class:`CArrayElement` (a symbolic parameter, a stray symbol of a hand-built
+    model): it would be printed as a C identifier taken from a user-supplied name."""
+    stray = sorted({str(s) for e in exprs for s in as_expr(e).free_symbols if not isinstance(s, CArrayElement)})
+    if stray:
+        raise ConfigError(
+            "the model cannot be written in C99: it depends on "
+            + ", ".join(comment(n)[:40] for n in stray[:5])
+            + " besides the state, the coordinates and the inputs (give every parameter a numeric value)"
+        )
 
 
 def matrix_literal(M: np.ndarray) -> str:

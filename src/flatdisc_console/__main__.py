@@ -1,0 +1,7 @@
+"""``python -m flatdisc_console``: the console script."""
+
+import sys
+
+from . import main
+
+sys.exit(main())
