@@ -33,6 +33,11 @@ class OutputError(InputError):
     """An output file or folder cannot be written (exit code 2)."""
 
 
+class FigureError(OutputError):
+    """A figure could not be drawn (raised by the Python API's ``plot()``); a command
+    warns on stderr and writes its other outputs instead."""
+
+
 class ExpressionTypeError(InputError, TypeError):
     """A Python value given where flatdisc takes a SymPy expression (or a symbol) is not
     one: a ``str`` above all, which is never evaluated (SymPy's ``sympify`` would ``eval``

@@ -11,6 +11,8 @@ import numpy as np
 
 from ..simulation.closed_loop import ClosedLoopResult
 from .render import render_figure, render_png
+from .text import literal
+from .text import tex as _tex
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -70,7 +72,7 @@ def _convergence_draw(
                 continue
             hs, errs = np.array(pts).T
             hs_all.update(hs)
-            (line,) = ax.loglog(hs, errs, ls=_STYLES[j % len(_STYLES)], label=label)
+            (line,) = ax.loglog(hs, errs, ls=_STYLES[j % len(_STYLES)], label=literal(label))
             at_floor = np.array([h in floor and e <= floor_factor * floor[h] for h, e in pts])
             if errors is floors:  # the reference's own curve
                 at_floor[:] = False
@@ -102,7 +104,7 @@ def _convergence_draw(
             )
         ax.set_xlabel("step $h$ [s]")
         ax.set_ylabel(r"global error $\max_k \|\xi_k - \xi(kh)\|_\infty$")
-        ax.set_title(title)
+        ax.set_title(literal(title))
         ax.legend(
             handles=handles,
             fontsize=6,
@@ -113,12 +115,6 @@ def _convergence_draw(
         )
 
     return draw
-
-
-def _tex(latex: str) -> str:
-    from .run import _tex as tex
-
-    return tex(latex)
 
 
 def tracking_png(runs: Sequence[tuple[str, ClosedLoopResult | None]], flat_names: Sequence[str], title: str) -> bytes:
@@ -152,12 +148,12 @@ def _tracking_draw(
                 if out is None:
                     continue
                 err = np.maximum(np.abs(out.flat_plant[:, i] - out.flat_ref[:, i]), 1e-17)
-                ax.semilogy(out.t, err, ls=_STYLES[j % len(_STYLES)], label=label)
+                ax.semilogy(out.t, err, ls=_STYLES[j % len(_STYLES)], label=literal(label))
             ax.set_xlabel("time $t$ [s]")
             ax.set_ylabel(rf"$|\varphi_{i + 1} - \varphi^*_{i + 1}|$")
             ax.set_title(rf"$\varphi_{i + 1}$ = {_tex(flat_names[i])}")
         handles, labels = axes[0][0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="outside lower center", ncol=min(3, max(1, len(labels))), fontsize=6)
-        fig.suptitle(f"{title}: tracking error of the flat outputs")
+        fig.suptitle(literal(f"{title}: tracking error of the flat outputs"))
 
     return draw

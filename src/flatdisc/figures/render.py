@@ -1,11 +1,19 @@
 """One PNG rendering path for every figure: a :class:`matplotlib.figure.Figure` on a
-:class:`~matplotlib.backends.backend_agg.FigureCanvasAgg` (no pyplot, no ``matplotlib.use``)."""
+:class:`~matplotlib.backends.backend_agg.FigureCanvasAgg` (no pyplot, no ``matplotlib.use``).
+Any failure while drawing or saving is a :class:`~flatdisc.errors.FigureError` (the API's
+``plot()`` raises it); the commands draw through :func:`png_or_warning`, which turns it into
+one warning line, so a figure never stops a run."""
 
 from __future__ import annotations
 
 import io
+import re
+import sys
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from ..errors import FigureError
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -38,13 +46,16 @@ def render_png(
 ) -> bytes:
     """PNG bytes of a constrained-layout figure of size ``figsize`` (inches) that ``draw``
     fills; ``rc`` (default :data:`PAPER_RC`, 8 pt text) applies while drawing and saving."""
-    # matplotlib is loaded lazily: importing the library must not pay for it
-    from matplotlib import rc_context
+    try:
+        # matplotlib is loaded lazily: importing the library must not pay for it
+        from matplotlib import rc_context
 
-    with rc_context(dict(PAPER_RC if rc is None else rc)):
-        fig = _filled(draw, figsize)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=dpi)
+        with rc_context(dict(PAPER_RC if rc is None else rc)):
+            fig = _filled(draw, figsize)
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png", dpi=dpi)
+    except Exception as exc:
+        raise _figure_error(exc) from exc
     return buf.getvalue()
 
 
@@ -55,9 +66,50 @@ def render_figure(
     on the Agg canvas (for the Python API: ``fig.savefig``, or display in Jupyter). It is
     laid out once under ``rc`` so that ticks and labels keep the 8 pt text when it is shown
     later outside that context."""
-    from matplotlib import rc_context
+    try:
+        from matplotlib import rc_context
 
-    with rc_context(dict(PAPER_RC if rc is None else rc)):
-        fig = _filled(draw, figsize)
-        fig.draw_without_rendering()
+        with rc_context(dict(PAPER_RC if rc is None else rc)):
+            fig = _filled(draw, figsize)
+            fig.draw_without_rendering()
+    except Exception as exc:
+        raise _figure_error(exc) from exc
     return fig
+
+
+def reason(exc: BaseException) -> str:
+    """One line naming why a figure failed: the original exception's type and first line."""
+    cause = exc.__cause__ if isinstance(exc, FigureError) and exc.__cause__ is not None else exc
+    lines = [line.strip() for line in str(cause).splitlines() if line.strip()]
+    # mathtext's ValueError shows the formula and a caret first, the parser's verdict last
+    named = [line for line in lines if re.match(r"\w+(Exception|Error): ", line)]
+    text = named[-1] if named else lines[0] if lines else "no message"
+    if len(text) > 200:
+        text = text[:199] + "…"
+    return f"{type(cause).__name__}: {text}"
+
+
+def _figure_error(exc: Exception) -> FigureError:
+    return exc if isinstance(exc, FigureError) else FigureError(f"figure not drawn: {reason(exc)}")
+
+
+def png_or_warning(make: Callable[[], bytes], file: str) -> bytes | None:
+    """``make()`` (the PNG bytes of ``file``), or None after one line on stderr
+    ``flatdisc: warning: figure not drawn: FILE: Kind: reason``: a figure is never what stops
+    a command, which writes its other outputs and exits as it would have. Any exception
+    counts (an unparsable label, a font, memory); KeyboardInterrupt and SystemExit do not."""
+    try:
+        return make()
+    except Exception as exc:
+        print(f"flatdisc: warning: figure not drawn: {file}: {reason(exc)}", file=sys.stderr)
+        return None
+
+
+def discard_stale(out_dir: Path, file: str) -> None:
+    """Remove ``out_dir/file`` left by an earlier run, once a run whose figure was not drawn
+    has written its other outputs (an old figure must not sit beside new results); a file
+    that cannot be removed is left."""
+    try:
+        (Path(out_dir) / file).unlink()
+    except OSError:
+        pass

@@ -14,6 +14,7 @@ import numpy as np
 from ..simulation.closed_loop import ClosedLoopResult
 from .labels import unit_groups
 from .render import render_figure, render_png
+from .text import literal, tex, unit_text
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -27,23 +28,17 @@ MAX_RESET_LINES = 80
 the title states the schedule instead."""
 
 
-def _tex(latex: str) -> str:
-    """``$latex$`` when matplotlib's mathtext can render it, else the plain text."""
-    from matplotlib.mathtext import MathTextParser
-
-    try:
-        MathTextParser("path").parse(f"${latex}$")
-    except ValueError:
-        return latex.replace("$", "")
-    return f"${latex}$"
+_tex = tex
+"""``$latex$`` when mathtext parses it, else literal text (:func:`.text.tex`)."""
 
 
 def _unit(units: Sequence[str] | None, i: int) -> str:
-    return f" [{units[i]}]" if units and i < len(units) and units[i] else ""
+    return f" [{unit_text(units[i])}]" if units and i < len(units) and units[i] else ""
 
 
 def _bracket(unit: str) -> str:
-    return f" [{unit}]" if unit else ""
+    """`` [unit]`` (the unit as literal text), or nothing for no unit."""
+    return f" [{unit_text(unit)}]" if unit else ""
 
 
 def _mark_resets(ax: Axes, t: np.ndarray, resets: Sequence[int], *, label: bool) -> None:
@@ -206,6 +201,6 @@ def _draw(
         _legend_on_top(ax, handles)
 
         status = "" if result.complete else "  —  INCOMPLETE: left the chart"
-        fig.suptitle(title + status)
+        fig.suptitle(literal(title) + status)
 
     return draw

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..simulation.sweep import COMPLETE, SweepResult
 from .render import render_figure, render_png
+from .text import literal, shorten
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -63,8 +64,10 @@ def _draw(result: SweepResult, name: str) -> Callable[[Figure], None]:
             ax.set_xlabel(label)
             ax.set_ylabel("samples")
         fig.suptitle(
-            f"{name}: {r.count} samples, {counts['complete']} complete, "
-            f"{counts['chart_exit']} left the chart, {counts['plant_failure']} plant failures",
+            literal(
+                f"{shorten(name)}: {r.count} samples, {counts['complete']} complete, "
+                f"{counts['chart_exit']} left the chart, {counts['plant_failure']} plant failures"
+            ),
             fontsize=8,
         )
 

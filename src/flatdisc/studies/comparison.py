@@ -8,6 +8,8 @@ from typing import Any
 
 from ..figures.comparison import convergence_png, tracking_png
 from ..figures.labels import compare_scheme_name
+from ..figures.render import discard_stale, png_or_warning
+from ..figures.text import shorten
 from ..io.files import csv_text, json_text, write_files
 from .compare import FLOOR_FACTOR, SchemeResult, exact_to_tolerance
 
@@ -88,7 +90,7 @@ def convergence_args(name: str, results: dict[str, SchemeResult]) -> dict[str, A
     exact = results.get("flat-exact")
     return {
         "curves": curves,
-        "title": f"{name}: global error on [0, T]",
+        "title": f"{shorten(name)}: global error on [0, T]",
         "floors": None if exact is None else exact.errors,
         "floor_factor": FLOOR_FACTOR,
     }
@@ -99,18 +101,29 @@ def tracking_args(name: str, results: dict[str, SchemeResult], flat_names: list[
     return {
         "runs": [(compare_scheme_name(r.scheme), r.tracking) for r in results.values()],
         "flat_names": flat_names,
-        "title": name,
+        "title": shorten(name),
     }
 
 
 def write_comparison(
     out_dir: Path, name: str, results: dict[str, SchemeResult], meta: dict[str, Any], flat_names: list[str]
 ) -> dict[str, Any]:
-    """Render everything, then write the four files atomically; returns the JSON object."""
+    """Render everything, then write the four files atomically; returns the JSON object.
+    A figure that cannot be drawn is one warning line on stderr: the other files are
+    written and that figure of an earlier run is removed."""
     data = comparison_json(name, results, meta)
     text = json_text(data)
     table = comparison_csv(results)
-    conv = convergence_png(**convergence_args(name, results))
-    track = tracking_png(**tracking_args(name, results, flat_names))
-    write_files(out_dir, {"compare.csv": table, "convergence.png": conv, "tracking.png": track, "compare.json": text})
+    figures = {
+        "convergence.png": png_or_warning(
+            lambda: convergence_png(**convergence_args(name, results)), "convergence.png"
+        ),
+        "tracking.png": png_or_warning(
+            lambda: tracking_png(**tracking_args(name, results, flat_names)), "tracking.png"
+        ),
+    }
+    drawn = {file: png for file, png in figures.items() if png is not None}
+    write_files(out_dir, {"compare.csv": table, **drawn, "compare.json": text})
+    for file in figures.keys() - drawn.keys():
+        discard_stale(out_dir, file)
     return data

@@ -19,7 +19,9 @@ from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
 from ..control.reference import DiscreteReference, discrete_reference
 from ..errors import ConfigError
 from ..figures.labels import reset_text
+from ..figures.render import discard_stale, png_or_warning
 from ..figures.run import figure_png
+from ..figures.text import shorten
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
 from ..maps.names import scheme_name
@@ -232,7 +234,7 @@ def figure_labels(exp: Experiment) -> dict[str, Any]:
     """The title, names (LaTeX) and units of the run figure of ``exp``."""
     p = exp.problem
     return {
-        "title": f"{p.name}: {scheme_name(p.map)}, h = {p.h:g} s, {reset_text(p.simulation.reset_every, p.h)}",
+        "title": f"{shorten(p.name)}: {scheme_name(p.map)}, h = {p.h:g} s, {reset_text(p.simulation.reset_every, p.h)}",
         "state_names": [sp.latex(s) for s in p.system.states],
         "input_names": [sp.latex(s) for s in p.system.inputs],
         "flat_names": [shown_latex(e, p.system.parameters) for e in exp.certificate.flat_outputs],
@@ -242,14 +244,19 @@ def figure_labels(exp: Experiment) -> dict[str, Any]:
 
 
 def write_outputs(exp: Experiment, out_dir: Path) -> dict[str, Any]:
-    """Write summary.json, trajectory.csv and figure.png atomically; return the summary."""
+    """Write summary.json, trajectory.csv and figure.png atomically; return the summary.
+    A figure that cannot be drawn is one warning line on stderr, not an error: the other
+    files are written and a figure.png of an earlier run is removed."""
     t0 = time.perf_counter()
     summ = summary(exp)
     # render everything first, then write: an error while rendering leaves no new files
-    png = figure_png(exp.result, **figure_labels(exp))
+    png = png_or_warning(lambda: figure_png(exp.result, **figure_labels(exp)), "figure.png")
     table = trajectory_table(exp)
     exp.timings["plot"] = time.perf_counter() - t0
     summ["timings_seconds"] = dict(exp.timings)
     text = json_text(summ)
-    write_files(out_dir, {"trajectory.csv": table, "figure.png": png, "summary.json": text})
+    figure = {} if png is None else {"figure.png": png}
+    write_files(out_dir, {"trajectory.csv": table, **figure, "summary.json": text})
+    if png is None:
+        discard_stale(out_dir, "figure.png")
     return summ

@@ -27,6 +27,8 @@ from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
 from ..control.reference import DiscreteReference
 from ..errors import ConfigError, PlantError
 from ..figures.plan import plan_figure_png
+from ..figures.render import discard_stale, png_or_warning
+from ..figures.text import shorten
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
 from ..maps.names import scheme_name
@@ -299,7 +301,7 @@ def open_loop_flat(study: PlanStudy) -> np.ndarray | None:
 def plan_title(study: PlanStudy) -> str:
     p = study.plan
     return (
-        f"{study.name}: plan of {p.steps} steps, {scheme_name(study.model.map)}, h = {p.h:g} s "
+        f"{shorten(study.name)}: plan of {p.steps} steps, {scheme_name(study.model.map)}, h = {p.h:g} s "
         f"({p.spec.resolved_basis} basis, {p.spec.cost} cost)"
     )
 
@@ -330,10 +332,13 @@ def write_plan(study: PlanStudy, out_dir, *, figure: bool = True) -> dict[str, A
     t0 = time.perf_counter()
     summ = plan_summary(study)
     files: dict[str, str | bytes] = {"plan.csv": plan_table_csv(study)}
-    if figure:
-        files["plan.png"] = plan_png(study)
+    png = png_or_warning(lambda: plan_png(study), "plan.png") if figure else None
+    if png is not None:
+        files["plan.png"] = png
     study.timings["write"] = time.perf_counter() - t0
     summ["timings_seconds"] = dict(study.timings)
     files["summary.json"] = json_text(summ)
     write_files(out_dir, files)
+    if figure and png is None:  # not drawn: no plan.png of an earlier run beside the new files
+        discard_stale(out_dir, "plan.png")
     return summ
