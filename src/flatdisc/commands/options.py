@@ -14,6 +14,10 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
+from ..config.reader import real_text
+from ..errors import OutputError
+from ..io.files import require_regular_target
+
 
 def integer(minimum: int | None = None, maximum: int | None = None) -> Callable[[str], int]:
     """A type function for an integer in [minimum, maximum] (either bound may be open)."""
@@ -36,8 +40,10 @@ def real(minimum: float | None = None) -> Callable[[str], float]:
 
     def parse(text: str) -> float:
         try:
-            value = float(text)
-        except ValueError:
+            value = real_text(text)
+        except ValueError as exc:
+            if "double" in str(exc):  # 1e-400 underflows to 0, 1e400 overflows: not what was typed
+                raise argparse.ArgumentTypeError(str(exc)) from None
             raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
         if not math.isfinite(value) or (minimum is not None and value < minimum):
             bound = "" if minimum is None else f" ≥ {minimum:g}"
@@ -59,11 +65,17 @@ def output_folder(text: str) -> Path:
 
 
 def output_file(text: str) -> Path:
-    """A file that can be written: an existing writable file, or a new name in a folder
-    that exists or can be created."""
+    """A file that can be written: an existing writable regular file, or a new name in a
+    folder that exists or can be created. A symbolic link, a folder, a device node, a FIFO
+    or a socket is refused (flatdisc replaces only regular files: see
+    :mod:`flatdisc.io.files`)."""
     path = Path(text)
-    if path.is_dir():
+    if path.is_dir() and not path.is_symlink():
         raise argparse.ArgumentTypeError(f"cannot write {path}: it is a folder")
+    try:
+        require_regular_target(path)
+    except OutputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     if path.exists():
         if not os.access(path, os.W_OK):
             raise argparse.ArgumentTypeError(f"cannot write {path}: permission denied")

@@ -4,7 +4,6 @@ templates shipped with the package (``export/templates/*.c``)."""
 from __future__ import annotations
 
 import re
-import unicodedata
 from collections.abc import Mapping, Sequence
 from importlib import resources
 from string import Template
@@ -44,35 +43,28 @@ class Printer(FloatRepr, C99CodePrinter):
         return super()._print_Pow(expr)
 
 
-#: Unicode categories never copied into generated C: controls (newline, CR, tab, NUL …),
-#: format characters (bidirectional overrides, zero-width joiners), line and paragraph
-#: separators, surrogates, private-use and unassigned code points
-_UNSAFE_CATEGORIES = frozenset({"Cc", "Cf", "Zl", "Zp", "Cs", "Co", "Cn"})
-
-
 def comment(text: object) -> str:
     """``text`` (user-supplied: a name, a unit, an expression's text) safe inside a C
     comment ``/* … */`` on one line, compiled with ``-std=c99`` (trigraphs on) and
-    ``-Wall -Wextra -Werror``:
+    ``-Wall -Wextra -Werror``, by any compiler:
 
-    - no line break or other control/format character: each becomes ``<U+XXXX>``, so no
-      text can start a new line (a ``#include``, a ``#define``) or hide with bidi controls;
-    - no backslash (``\\`` becomes ``<backslash>``): a backslash before a line end would
+    - printable ASCII only: every other character (a line break, a control character, a
+      bidirectional override, any non-ASCII letter) becomes ``<U+XXXX>``, so no text can
+      start a new line (a ``#include``, a ``#define``) or hide with bidi controls;
+    - no backslash (it becomes ``<backslash>``): a backslash before a line end would
       splice the next line into this one;
     - no trigraph: ``??`` becomes ``? ?`` (``??/`` is a backslash under ``-std=c99``);
     - no ``*/`` (ends the comment) and no ``/*`` (``-Wcomment``): a space between the two.
-
-    The result is the same text for everything else (ASCII and printable Unicode)."""
+    """
     out = []
     for ch in str(text):
         if ch == "\\":
             out.append("<backslash>")
-        elif unicodedata.category(ch) in _UNSAFE_CATEGORIES:
-            out.append(f"<U+{ord(ch):04X}>")
-        else:
+        elif " " <= ch <= "~":
             out.append(ch)
-    safe = "".join(out)
-    safe = re.sub(r"\?(?=\?)", "? ", safe)
+        else:
+            out.append(f"<U+{ord(ch):04X}>")
+    safe = re.sub(r"\?(?=\?)", "? ", "".join(out))
     while "*/" in safe or "/*" in safe:
         safe = safe.replace("*/", "* /").replace("/*", "/ *")
     return safe

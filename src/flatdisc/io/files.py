@@ -67,7 +67,7 @@ _KINDS = (
 )
 
 
-def _require_regular_target(path: Path) -> None:
+def require_regular_target(path: Path) -> None:
     """An :class:`OutputError` when ``path`` exists and is not a regular file (see the
     module docstring: symlinks, folders, devices, FIFOs and sockets are refused)."""
     try:
@@ -108,7 +108,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` via a temporary file and a rename; an :class:`OutputError`
     (exit 2) when the place cannot be written or ``path`` is not a regular file."""
     path = Path(path)
-    _require_regular_target(path)
+    require_regular_target(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -121,7 +121,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             os.fsync(fh.fileno())
         # mkstemp creates 0600; give the file the permissions of an ordinary new file
         os.chmod(tmp, _new_file_mode())
-        _require_regular_target(path)  # the place may have changed meanwhile
+        require_regular_target(path)  # the place may have changed meanwhile
         os.replace(tmp, path)
     except BaseException as exc:
         try:
@@ -239,7 +239,7 @@ def write_files(out_dir: Path, files: Mapping[str, str | bytes]) -> list[Path]:
         else:
             out = Path(os.path.abspath(given))
         for name in names:
-            _require_regular_target(out / name)
+            require_regular_target(out / name)
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot write into {given}: {exc.strerror or exc}") from None
@@ -320,7 +320,7 @@ def _write_one_by_one(out: Path, given: Path, data: Mapping[str, bytes]) -> list
             _write_synced(inner / name, content, mode)
         with _interrupt_held():
             for name in data:
-                _require_regular_target(out / name)
+                require_regular_target(out / name)
                 os.replace(inner / name, out / name)
     finally:
         with contextlib.suppress(OSError):

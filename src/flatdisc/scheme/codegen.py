@@ -137,6 +137,15 @@ class Program:
     def assign(self, targets: Sequence[sp.Symbol], exprs: Sequence[sp.Expr]) -> None:
         # constants may come as Python numbers; everything else is already SymPy
         exprs = [(e if isinstance(e, sp.Basic) else sp.Number(e)).xreplace(self._rename) for e in exprs]
+        # only the safe local names may be printed: a stray symbol would be printed by its
+        # name, and a name is user text that must never become Python code (exec below)
+        known = set(self._rename.values())
+        stray = sorted({str(s) for e in exprs for s in e.free_symbols if s not in known})
+        if stray:
+            raise InputError(
+                f"{self.name}: the expressions depend on {', '.join(repr(n[:40]) for n in stray[:5])}, "
+                "which is not one of the declared symbols"
+            )
         names = [self.local(t) for t in targets]
         self._count += 1
         repl, reduced = straight_line(exprs, sp.numbered_symbols(f"_c{self._count}_"))
