@@ -27,7 +27,7 @@ def one_error_line(err: str, kind: str) -> None:
         ("initial_state = [0.5, 0.2, 0.1, 0.2]", "initial_state = [1e200, 0.2, 0.1, 0.2]", "exceeds"),
         ("rtol = 1e-10", "rtol = 1e-300", "below what solve_ivp"),
         ('"0.3 + 0.05*sin(0.4*pi*t)"', '"abs(t)"', "not smooth enough"),
-        ("h = 0.05", "h = 1e308", "not a positive multiple"),
+        ("h = 0.05", "h = 1e308", "is too large: A_h, B_h"),
     ],
 )
 def test_run_rejects_bad_configs_in_one_line(tmp_path, old, new, fragment, cli, write):

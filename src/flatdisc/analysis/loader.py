@@ -52,6 +52,14 @@ def load_discrete(path: str | Path) -> DiscreteProblem:
 def discrete_from_dict(data: Mapping[str, Any], *, source: str = "config") -> DiscreteProblem:
     """Build a :class:`DiscreteProblem` from parsed TOML data."""
     root = Reader(source, data)
+    # a [discrete_system] file is the map alone: a [system] or any continuous-time section
+    # beside it would be silently ignored
+    if "system" in data:
+        raise ConfigError(
+            f"{source}: [system] and [discrete_system] exclude each other (a file describes either "
+            "x' = f(x, u) or the map x⁺ = f(x, u)); remove one"
+        )
+    root.only("name", "parameters", "discrete_system")
     taken: dict[str, sp.Symbol] = {}
     name, params, _ = read_header(root, taken, step_symbol=False)
     tab = root.table("discrete_system")

@@ -8,6 +8,7 @@ key and the offending text.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ from ..model.expressions import parse_expression
 from ..model.system import Certificate, ContinuousSystem
 from .plan_table import plan_table
 from .problem import Problem, SimulationSpec
-from .reader import Reader, declare, declare_states_inputs, read_header, read_toml
+from .reader import Reader, check_numbers, declare, declare_states_inputs, read_header, read_toml
 
 
 def load(path: str | Path) -> Problem:
@@ -34,7 +35,13 @@ def load(path: str | Path) -> Problem:
 
 def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
     """Build a :class:`Problem` from parsed TOML data."""
+    check_numbers(data, source, [])  # (read_toml has; a dict from Python may not have)
     root = Reader(source, data)
+    if "discrete_system" in data:
+        raise ConfigError(
+            f"{source}: [discrete_system] is a discrete-time map for `flatdisc analyze`; "
+            + ("it and [system] exclude each other: remove one" if "system" in data else "this command needs [system]")
+        )
     root.only(
         "name",
         "parameters",
@@ -223,7 +230,9 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
         h: float | sp.Symbol = h_symbol
     else:
         h = disc.number("h", positive=True)
+        _check_step_range(disc, h, len(x) + len(y), len(u))
     dmap = _map(disc, len(x) + len(y))
+    _check_operating_point(sys_t, system, cert)
 
     reference, reference_plan = None, False
     t = sp.Symbol("t", real=True)
@@ -348,15 +357,28 @@ def _controller(tab: Reader | None, m: int, n: int) -> ControllerSpec | None:
             raise ConfigError(f"{tab.where('poles')}: expected {n} poles (numbers, or [re, im] pairs)")
         for i, p in enumerate(raw):
             if isinstance(p, (int, float)) and not isinstance(p, bool):
-                poles.append(complex(p))
-            elif isinstance(p, list) and len(p) == 2 and all(isinstance(c, (int, float)) for c in p):
-                poles.append(complex(p[0], p[1]))
+                pole = complex(p)
+            elif (
+                isinstance(p, list)
+                and len(p) == 2
+                and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in p)
+            ):
+                pole = complex(p[0], p[1])
             else:
                 raise ConfigError(f"{tab.where('poles', i)}: expected a number or [re, im], got {p!r}")
+            if not (math.isfinite(pole.real) and math.isfinite(pole.imag)):
+                raise ConfigError(
+                    f"{tab.where('poles', i)}: {p!r} is not a finite number (a discrete pole lies inside the unit circle)"
+                )
+            poles.append(pole)
         return ControllerSpec(poles=tuple(poles))
     lqr = tab.table("lqr")
     lqr.only("Q", "R")
-    return ControllerSpec(lqr=(lqr.matrix("Q", shape=(n, n)), lqr.matrix("R", shape=(m, m))))
+    weights = (lqr.matrix("Q", shape=(n, n)), lqr.matrix("R", shape=(m, m)))
+    try:
+        return ControllerSpec(lqr=weights)
+    except ConfigError as exc:
+        raise ConfigError(f"{tab.source}: [controller.lqr] {exc}") from None
 
 
 def _simulation(tab: Reader | None, n: int, r: int) -> SimulationSpec | None:
@@ -377,6 +399,14 @@ def _simulation(tab: Reader | None, n: int, r: int) -> SimulationSpec | None:
         atol = plant.number("atol", atol, positive=True)
         if rtol < 100 * 2.220446049250313e-16:
             raise ConfigError(f"{plant.where('rtol')}: {rtol} is below what solve_ivp can honour (100·eps ≈ 2.2e-14)")
+        if rtol >= 1:
+            raise ConfigError(
+                f"{plant.where('rtol')}: {rtol:g} is a relative tolerance of 100 % or more (use rtol < 1)"
+            )
+        if atol > MAX_STATE:
+            raise ConfigError(
+                f"{plant.where('atol')}: {atol:g} exceeds {MAX_STATE:g}, where the plant counts as blown up"
+            )
     spec = SimulationSpec(
         horizon=tab.number("horizon", positive=True),
         initial_state=tab.numbers("initial_state", length=n),
@@ -395,3 +425,101 @@ def _simulation(tab: Reader | None, n: int, r: int) -> SimulationSpec | None:
 
 MAX_STATE = 1e8  # as simulation.plant.BLOW_UP
 MAX_STEPS = 10_000_000
+
+
+#: h^κ for the longest chain κ (at most n + r − m + 1) must lie in [1/STEP_POWER_MAX, STEP_POWER_MAX]
+STEP_POWER_MAX = 1e150
+
+
+def _check_step_range(disc: Reader, h: float, n: int, m: int) -> None:
+    """Refuse a step whose powers leave double precision. The entries of A_h, B_h are
+    polynomials in h of degree up to κ (h^k/k! for the exact map), those of the discrete
+    flat parametrization T_h⁻¹, M_h⁻¹ carry h^−κ, where κ ≤ n − m + 1 is the longest
+    Brunovsky chain of n coordinates and m inputs. With h^κ ∈ [10⁻¹⁵⁰, 10¹⁵⁰] every entry
+    and every product of two entries (K·z, A_h + B_h K, the exported C) stays within
+    10^±300, inside the double range 1.8e308."""
+    kappa = max(1, n - m + 1)
+    power = kappa * math.log10(h)
+    limit = math.log10(STEP_POWER_MAX)
+    if abs(power) <= limit:
+        return
+    bound = 10 ** (limit / kappa)
+    if power > 0:
+        raise ConfigError(
+            f"{disc.where('h')}: h = {h:g} is too large: A_h, B_h, the gain and the exported C have entries up to "
+            f"h^κ (κ ≤ n + r − m + 1 = {kappa}), here 1e{power:.0f}, and their products would overflow a double; "
+            f"h ≤ {bound:.3g} keeps h^κ ≤ {STEP_POWER_MAX:g}"
+        )
+    raise ConfigError(
+        f"{disc.where('h')}: h = {h:g} is too small: the discrete flat parametrization divides by h^κ "
+        f"(κ ≤ n + r − m + 1 = {kappa}), here 1e{power:.0f}, and its products would overflow a double; "
+        f"h ≥ {1 / bound:.3g} keeps h^−κ ≤ {STEP_POWER_MAX:g}"
+    )
+
+
+ON_BOUNDARY = 1e-10  # as simulation.chart_diagnosis.ON_BOUNDARY_INITIAL
+
+
+def _check_operating_point(sys_t: Reader, system: ContinuousSystem, cert: Certificate) -> None:
+    """[system] operating_point (x, y) inside the chart: every entry at most MAX_STATE in
+    magnitude, Φ(x, y) finite and real, and no denominator of Φ, ψ, g or f that is free of
+    the new inputs v vanishing there (|d| ≤ 1e-10 max(1, Σ|terms of d|), the test of the
+    initial state); DΦ(x, y) not singular (σ_min ≤ 1e-13 σ_max). Else a ConfigError: the
+    branch of Φ⁻¹ is chosen at this point, which must not lie on the chart boundary."""
+    import numpy as np
+
+    op = system.operating_point
+    if op is None:
+        return
+    big = [c for c in op if abs(c) > MAX_STATE]
+    if big:
+        raise ConfigError(
+            f"{sys_t.where('operating_point')}: {big[0]:g} exceeds {MAX_STATE:g}, where the plant counts as blown up"
+        )
+    xi = (*system.states, *cert.compensator_states)
+    values = system.parameters
+    if len(op) != len(xi) or any(val is None for val in values.values()):
+        return  # no point of ξ, or symbolic parameters: nothing numeric to test
+    subs: dict[sp.Symbol, sp.Expr] = {s: sp.Float(c, 30) for s, c in zip(xi, op, strict=True)}
+    subs.update({p: sp.Float(val, 30) for p, val in values.items()})
+    where = f"{sys_t.where('operating_point')}: (x, y) = [{', '.join(f'{c:g}' for c in op)}]"
+
+    def number(e: sp.Expr) -> complex:
+        try:
+            c = complex(e.xreplace(subs).evalf(30))
+        except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+            return complex(math.nan)
+        return c if abs(c.imag) <= 1e-12 * (1 + abs(c.real)) else complex(math.nan)
+
+    for i, phi in enumerate(cert.coordinates):
+        c = number(phi)
+        if not (math.isfinite(c.real) and math.isfinite(c.imag)):
+            raise ConfigError(
+                f"{where} is outside the chart: the coordinate Φ{i + 1} = {sp.sstr(phi)} is not finite and real there"
+            )
+    sources = [("feedback", e) for e in cert.feedback] + [
+        ("compensator_dynamics", e) for e in cert.compensator_dynamics
+    ]
+    sources += [("coordinates", e) for e in cert.coordinates] + [("dynamics", e) for e in system.dynamics]
+    for key, e in sources:
+        d = sp.denom(sp.together(e))
+        if d.is_number or not d.free_symbols <= set(subs):
+            continue  # a denominator in u or v: the operating point does not fix it
+        terms = [number(t) for t in sp.Add.make_args(sp.expand(d))]
+        value = number(d)
+        scale = max(1.0, sum(abs(t) for t in terms))
+        if not math.isfinite(value.real) or abs(value) <= ON_BOUNDARY * scale:
+            raise ConfigError(
+                f"{where} is on the chart boundary: the denominator {sp.sstr(d)} of {key} is "
+                f"{value.real:.3g} there (move it off {sp.sstr(d)} = 0)"
+            )
+    J = np.empty((len(xi), len(xi)))
+    for i, phi in enumerate(cert.coordinates):
+        for j, s in enumerate(xi):
+            J[i, j] = number(sp.diff(phi, s)).real
+    sigma = np.linalg.svd(J, compute_uv=False) if np.isfinite(J).all() else np.array([math.nan])
+    if not np.isfinite(sigma).all() or sigma.min() <= 1e-13 * sigma.max():
+        raise ConfigError(
+            f"{where} is on the chart boundary: DΦ is singular there (det DΦ = 0; singular values "
+            f"{', '.join(f'{c:.3g}' for c in sigma)})"
+        )

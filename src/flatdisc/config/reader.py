@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import stat
+import sys
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -15,6 +16,22 @@ import sympy as sp
 
 from ..errors import ConfigError
 from ..model.expressions import RESERVED, parse_expression
+
+
+def finite_number(value: Any) -> bool:
+    """Whether ``value`` is an int or float (not a bool) with a finite double: an integer
+    beyond ±1.8e308 is not (``float()`` of it would raise OverflowError)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    if isinstance(value, int):
+        return abs(value) <= sys.float_info.max
+    return math.isfinite(value)
+
+
+def _short(value: Any) -> str:
+    """``repr(value)``, cut to 80 characters (a 400-digit integer is not repeated)."""
+    text = repr(value) if not isinstance(value, int) or abs(value) < 10**60 else "a huge integer"
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 class Reader:
@@ -75,8 +92,8 @@ class Reader:
 
     def number(self, key: str, default: Any = ..., *, positive: bool = False, nonneg: bool = False) -> float:
         value = self.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{self.where(key)}: expected a finite number, got {value!r}")
+        if not finite_number(value):
+            raise ConfigError(f"{self.where(key)}: expected a finite number, got {_short(value)}")
         if positive and value <= 0:
             raise ConfigError(f"{self.where(key)}: must be positive, got {value}")
         if nonneg and value < 0:
@@ -87,10 +104,8 @@ class Reader:
         value = self.get(key, default)
         if value is None:
             return None  # type: ignore[return-value]
-        if not isinstance(value, list) or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
-        ):
-            raise ConfigError(f"{self.where(key)}: expected a list of finite numbers, got {value!r}")
+        if not isinstance(value, list) or not all(finite_number(v) for v in value):
+            raise ConfigError(f"{self.where(key)}: expected a list of finite numbers, got {_short(value)}")
         if length is not None and len(value) != length:
             raise ConfigError(f"{self.where(key)}: has {len(value)} entries, expected {length}")
         return tuple(float(v) for v in value)
@@ -102,9 +117,7 @@ class Reader:
         ok = isinstance(value, list) and value and all(isinstance(r, list) for r in value)
         if ok:
             widths = {len(r) for r in value}
-            ok = len(widths) == 1 and all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for r in value for x in r
-            )
+            ok = len(widths) == 1 and all(finite_number(x) for r in value for x in r)
         if not ok:
             raise ConfigError(f"{self.where(key)}: expected a matrix (list of equally long lists of numbers)")
         if (rows is not None and len(value) != rows) or (cols is not None and len(value[0]) != cols):
@@ -180,12 +193,85 @@ def read_text(path: str | Path, *, what: str = "config file") -> str:
         raise ConfigError(f"{path}: not a UTF-8 text file (a {what} is expected)") from None
 
 
-def tomllib_loads(text: str, source: str) -> dict[str, Any]:
-    """Parsed TOML with a located ConfigError."""
+#: the largest magnitude a number read from a file or the command line may have: every
+#: value becomes a double, whose range ends at 1.797…e308
+FLOAT_MAX = sys.float_info.max
+
+
+class _Inexact:
+    """What :func:`_parse_float` returns for a literal whose double is 0 or ±inf although
+    its text is a nonzero finite number (``1e-400``, ``1e400``): reported with its key."""
+
+    def __init__(self, text: str, why: str) -> None:
+        self.text, self.why = text, why
+
+
+def real_text(text: str) -> float:
+    """The double of a decimal literal, or a ValueError when rounding changes its kind:
+    a nonzero finite number (``1e-400``, ``1e400``, 1 followed by 400 zeros) whose double
+    underflows to 0 or overflows to ±inf. ``inf``, ``nan`` and exact zeros (``0e-999``)
+    pass through unchanged (the callers refuse non-finite values where they must)."""
+    value = float(text)
+    digits = text.strip().lower().replace("_", "")
+    mantissa = digits.split("e")[0]
+    shown = text.strip() if len(text.strip()) <= 40 else f"{text.strip()[:20]}… ({len(text.strip())} characters)"
+    if value == 0.0 and any(c in "123456789" for c in mantissa):
+        raise ValueError(f"{shown} underflows to 0 in double precision (the smallest double is 4.9e-324)")
+    if math.isinf(value) and "inf" not in digits:
+        raise ValueError(f"{shown} overflows a double (the largest is {FLOAT_MAX:.4g})")
+    return value
+
+
+def _parse_float(text: str) -> float | _Inexact:
     try:
-        return tomllib.loads(text)
+        return real_text(text)
+    except ValueError as exc:
+        return _Inexact(text, str(exc))
+
+
+def _where(source: str, path: list[str | int]) -> str:
+    """``file: [section.sub] key[i][j]`` for the location ``path`` in parsed TOML."""
+    names = [str(p) for p in path if isinstance(p, str)]
+    index = "".join(f"[{p}]" for p in path if isinstance(p, int))
+    if not names:
+        return source
+    section = ".".join(names[:-1])
+    return f"{source}: " + (f"[{section}] " if section else "") + names[-1] + index
+
+
+def check_numbers(value: Any, source: str, path: list[str | int]) -> None:
+    """Every number of parsed TOML is one a double represents: an integer beyond ±1.8e308
+    or a float literal that rounds to 0 or ±inf (an :class:`_Inexact`) is a ConfigError
+    naming its key."""
+    if isinstance(value, dict):
+        for key, item in value.items():
+            check_numbers(item, source, [*path, key])
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            check_numbers(item, source, [*path, i])
+    elif isinstance(value, _Inexact):
+        raise ConfigError(f"{_where(source, path)}: {value.why}")
+    elif isinstance(value, int) and not isinstance(value, bool) and abs(value) > FLOAT_MAX:
+        digits = int(value.bit_length() * math.log10(2)) + 1
+        raise ConfigError(
+            f"{_where(source, path)}: an integer of about {digits} digits is beyond the range of a double "
+            f"(at most {FLOAT_MAX:.4g} in magnitude)"
+        )
+
+
+def tomllib_loads(text: str, source: str) -> dict[str, Any]:
+    """Parsed TOML with a located ConfigError; a leading UTF-8 byte order mark is skipped,
+    and every number is checked by :func:`check_numbers` (no key sees an integer a
+    double cannot hold, or a literal that silently became 0 or inf)."""
+    text = text.removeprefix("\ufeff")
+    try:
+        data = tomllib.loads(text, parse_float=_parse_float)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: invalid TOML: {exc}") from None
+    except ValueError as exc:  # an integer literal of more than 4300 digits (int() refuses it)
+        raise ConfigError(f"{source}: invalid TOML: {exc}".split(";")[0]) from None
+    check_numbers(data, source, [])
+    return data
 
 
 def read_header(
