@@ -19,17 +19,39 @@ from .spec import ControllerSpec
 
 
 def tracking_gain(spec: ControllerSpec, A_h: np.ndarray, B_h: np.ndarray) -> np.ndarray:
-    """K (m × n) from the controller spec."""
-    import control
-
+    """K (m × n) from the controller spec; a ConfigError when A_h, B_h or K is not finite."""
     n, m = B_h.shape
+    if not (np.isfinite(A_h).all() and np.isfinite(B_h).all()):
+        raise ConfigError(
+            "A_h or B_h is not finite: the step h is far outside double precision (entries grow like h^κ)"
+        )
     K = spec.flatdisc_gain()
     if K is not None:
         if K.shape != (m, n):
             raise ConfigError(f"[controller] gain has shape {K.shape}, expected ({m}, {n})")
         return K
+    return _finite_gain(_computed_gain(spec, A_h, B_h))
+
+
+def _finite_gain(K: np.ndarray) -> np.ndarray:
+    """K itself if every entry is finite, else a ConfigError (placement or the Riccati
+    equation overflowed: the weights, poles or h are out of double precision's range)."""
+    if not np.isfinite(K).all():
+        raise ConfigError(
+            "[controller] the computed gain K is not finite (the poles, the LQR weights or the step h "
+            "are beyond double precision)"
+        )
+    return K
+
+
+def _computed_gain(spec: ControllerSpec, A_h: np.ndarray, B_h: np.ndarray) -> np.ndarray:
+    """K from ``spec.poles`` (place) or ``spec.lqr`` (dlqr)."""
+    import control
+
     if spec.poles is not None:
         poles = np.array(spec.poles)
+        if not np.isfinite(poles).all():
+            raise ConfigError("[controller] poles must be finite numbers (a NaN or inf pole is no point of the plane)")
         if np.any(np.abs(poles) >= 1):
             raise ConfigError("[controller] poles must lie inside the unit circle (discrete time)")
         if not np.allclose(np.sort_complex(poles), np.sort_complex(poles.conj())):
@@ -44,7 +66,8 @@ def tracking_gain(spec: ControllerSpec, A_h: np.ndarray, B_h: np.ndarray) -> np.
             raise ConfigError(f"[controller] poles cannot be placed: {exc}") from None
     Q, R = (np.array(M, dtype=float) for M in spec.lqr)  # type: ignore[union-attr]
     try:
-        K, _, _ = control.dlqr(A_h, B_h, Q, R)
+        with np.errstate(all="ignore"):
+            K, _, _ = control.dlqr(A_h, B_h, Q, R)
     except (ValueError, np.linalg.LinAlgError, control.ControlArgument) as exc:
         raise ConfigError(f"[controller] lqr: {exc}") from None
     return -np.asarray(K, dtype=float)

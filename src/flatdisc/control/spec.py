@@ -70,6 +70,22 @@ class ControllerSpec:
 
     def __post_init__(self) -> None:
         check_convention(self.convention, "ControllerSpec convention")
+        given = [k for k in ("gain", "poles", "lqr") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ConfigError(
+                f"a controller needs exactly one control law: gain, poles or lqr (got {', '.join(given) or 'none'})"
+            )
+        if self.poles is not None:
+            for i, p in enumerate(self.poles):
+                c = complex(p)
+                if not (np.isfinite(c.real) and np.isfinite(c.imag)):
+                    raise ConfigError(
+                        f"poles[{i}] = {p} is not a finite number (a discrete pole lies inside the unit circle)"
+                    )
+        if self.gain is not None and not np.isfinite(np.array(self.gain, dtype=float)).all():
+            raise ConfigError("the gain K must be a matrix of finite numbers")
+        if self.lqr is not None:
+            check_lqr_weights(*self.lqr)
 
     @classmethod
     def from_control(cls, result: Any) -> ControllerSpec:
@@ -83,6 +99,44 @@ class ControllerSpec:
             return None
         K = np.array(self.gain, dtype=float)
         return -K if self.convention == "python-control" else K
+
+
+def _symmetric(M: np.ndarray, name: str) -> np.ndarray:
+    """M itself after checking that it is a finite square matrix with M = Mᵀ to rounding
+    (|M_ij − M_ji| ≤ 1e-12 max(1, max|M|)), else a ConfigError naming the worst pair."""
+    if M.ndim != 2 or M.shape[0] != M.shape[1] or not np.isfinite(M).all():
+        raise ConfigError(f"{name} must be a finite square matrix, got shape {M.shape}")
+    gap = np.abs(M - M.T)
+    i, j = np.unravel_index(int(np.argmax(gap)), gap.shape)
+    if gap[i, j] > 1e-12 * max(1.0, float(np.abs(M).max())):
+        raise ConfigError(
+            f"{name} must be symmetric: {name}[{i}][{j}] = {M[i, j]:g} but {name}[{j}][{i}] = {M[j, i]:g}"
+        )
+    return M
+
+
+def check_lqr_weights(Q: Sequence[Sequence[float]], R: Sequence[Sequence[float]]) -> None:
+    """The weights of the discrete LQR cost Σ zᵀQz + vᵀRv: Q symmetric positive
+    semidefinite (λ_min(Q) ≥ −ε, ε = size·eps·max|λ(Q)|: the cost is bounded below) and R
+    symmetric positive definite (λ_min(R) > size·eps·max|λ(R)|: the minimizing v is unique,
+    R is inverted in the Riccati equation). Else a ConfigError naming the matrix and its
+    offending eigenvalue."""
+    eps = np.finfo(float).eps
+    for name, M, definite in (("Q", Q, False), ("R", R, True)):
+        A = _symmetric(np.array(M, dtype=float), name)
+        lam = np.linalg.eigvalsh(A)
+        floor = A.shape[0] * eps * max(float(np.abs(lam).max()), np.finfo(float).tiny)
+        lo = float(lam.min())
+        if definite and not lo > floor:
+            raise ConfigError(
+                f"R must be symmetric positive definite: its smallest eigenvalue is {lo:.6g} "
+                "(R weights the new inputs v and is inverted by the Riccati equation)"
+            )
+        if not definite and lo < -floor:
+            raise ConfigError(
+                f"Q must be symmetric positive semidefinite: it has the eigenvalue {lo:.6g} < 0 "
+                "(the cost zᵀQz would be unbounded below)"
+            )
 
 
 def as_rows(K: Sequence[Sequence[float]]) -> tuple[tuple[float, ...], ...]:
