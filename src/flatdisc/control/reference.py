@@ -93,6 +93,7 @@ def discrete_reference(
     d = lin.structure
     extra = max(d.kappa)
     times = lin.h * np.arange(steps + 1 + extra)
+    _require_resolved(refs, t, d.kappa, lin.h, times)
     zc = continuous_flag(refs, t, continuous.kappa, continuous, times)
     yd = zc @ d.L.T  # (N+1+extra, m)
     count = steps + 1
@@ -104,3 +105,32 @@ def discrete_reference(
     v = d.input_from_top(z[:steps], top)
     flat_ref = zc[:count] @ continuous.L.T
     return DiscreteReference(times[:count], flat_ref, z, v)
+
+
+def _require_resolved(refs: Sequence[sp.Expr], t: sp.Symbol, kappa: Sequence[int], h: float, times: np.ndarray) -> None:
+    """Refuse a step h too small for the discrete reference to mean anything.
+
+    z*[k] and v*[k] are κ_i-th differences of samples of φ*_i divided by h^κ_i (the
+    forward differences Δ^κ φ*/h^κ for α = 0); in double precision such a quotient carries
+    the rounding error 2^κ eps max|φ*| / h^κ, while its value is of the size of φ*^(κ). A
+    ConfigError when the rounding error reaches S = max|φ*^(κ)| + (1 + max|φ*|)/(1 s)^κ (the
+    κ-th derivative, with the floor of a manoeuvre of the reference's size within a second,
+    for references whose κ-th derivative vanishes): every digit of v* is then lost.
+    Checked on at most ~2000 of the sample times."""
+    eps = float(np.finfo(float).eps)
+    sub = times[:: max(1, len(times) // 2000)]
+    flag = _derivatives(refs, t, [k + 1 for k in kappa], sub)
+    ends = np.cumsum([k + 1 for k in kappa])
+    for i, k in enumerate(kappa):
+        size = float(np.abs(flag[:, ends[i] - k - 1]).max())
+        top = float(np.abs(flag[:, ends[i] - 1]).max())
+        scale = top + (1.0 + size)
+        noise = 2.0**k * eps * (1.0 + size) / h**k
+        if noise >= scale:
+            bound = (2.0**k * eps * (1.0 + size) / scale) ** (1.0 / k)
+            raise ConfigError(
+                f"h = {h:g} is too small for the discrete reference: it divides differences of samples of "
+                f"flat output {i + 1} by h^{k}, whose rounding error 2^{k}·eps·(1 + max|φ*|)/h^{k} = {noise:.3g} "
+                f"reaches the size {scale:.3g} of φ*^({k}) (max|φ*^({k})| + (1 + max|φ*|)/(1 s)^{k}); "
+                f"every digit is lost below h ≈ {bound:.3g}"
+            )
