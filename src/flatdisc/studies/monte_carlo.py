@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 
 from ..config import Problem, read_text
+from ..config.loader import MAX_STATE  # where the plant counts as blown up
+from ..config.reader import real_text
 from ..control.controller import TrackingController
 from ..control.reference import discrete_reference
 from ..errors import ConfigError
@@ -27,6 +29,7 @@ from ..figures.sweep import histogram_png
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
 from ..model.display import shown_text
+from ..simulation.chart_diagnosis import check_initial_state
 from ..simulation.sweep import COMPLETE, SweepResult, box_samples, plant_for, sweep
 from .experiment import prepare
 
@@ -77,9 +80,10 @@ def read_initial_states(path: Path, n: int, r: int, names: list[str], comp_names
     width = None
     for line, row in rows:
         try:
-            vals = [float(c) for c in row]
-        except ValueError:
-            raise ConfigError(f"{path}:{line}: expected numbers, got {row}") from None
+            vals = [real_text(c) for c in row]
+        except ValueError as exc:
+            why = str(exc) if "double" in str(exc) else f"expected numbers, got {_cut(row)}"
+            raise ConfigError(f"{path}:{line}: {why}") from None
         if order is not None:
             if len(vals) != len(order):
                 raise ConfigError(f"{path}:{line}: {len(vals)} values for the {len(order)} columns of the header")
@@ -90,11 +94,50 @@ def read_initial_states(path: Path, n: int, r: int, names: list[str], comp_names
             raise ConfigError(f"{path}:{line}: {len(vals)} values where earlier rows have {width}")
         if not all(np.isfinite(vals)):
             raise ConfigError(f"{path}:{line}: non-finite initial state {row}")
+        if max(abs(c) for c in vals) > MAX_STATE:
+            raise ConfigError(
+                f"{path}:{line}: {_cut(row)} exceeds {MAX_STATE:g} in magnitude, where the plant counts as blown up"
+            )
         width = len(vals)
         values.append(vals)
     if not values:
         raise ConfigError(f"{path}: no initial states after the header")
     return np.array(values, dtype=float)
+
+
+def _require_finite_start(model, x0: np.ndarray, y0: np.ndarray) -> None:
+    """Before the loop: every initial state ξ₀ = (x₀, y₀) has entries of at most MAX_STATE
+    in magnitude and a finite Φ(ξ₀) (else it starts outside the chart and its figures of
+    merit would not be numbers); a ConfigError naming the first bad sample."""
+    xi = np.concatenate([x0, y0], axis=1) if y0.shape[1] else np.asarray(x0, dtype=float)
+    big = np.flatnonzero(~(np.abs(xi) <= MAX_STATE).all(axis=1))
+    if big.size:
+        i = int(big[0])
+        raise ConfigError(
+            f"initial state {i} ({_fmt(xi[i])}) exceeds {MAX_STATE:g} in magnitude, where the plant counts as blown up"
+        )
+    with np.errstate(all="ignore"):
+        try:
+            z = np.asarray(model.phi(xi), dtype=float).reshape(len(xi), -1)
+        except (ValueError, TypeError, ArithmeticError):  # pragma: no cover - one by one below
+            z = np.array([model.phi(row) for row in xi], dtype=float)
+    bad = np.flatnonzero(~np.isfinite(z).all(axis=1))
+    if bad.size:
+        i = int(bad[0])
+        raise ConfigError(
+            f"initial state {i} ξ₀ = (x₀, y₀) = {_fmt(xi[i])} is outside the chart: Φ(ξ₀) = {_fmt(z[i])} is not "
+            f"finite ({bad.size} of {len(xi)} initial states)"
+        )
+
+
+def _cut(row: list[str]) -> str:
+    """A CSV row as printed in a message, at most 80 characters."""
+    text = str(row)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _fmt(a: np.ndarray) -> str:
+    return "[" + ", ".join(f"{float(c):.6g}" for c in a) + "]"
 
 
 def _steps(problem: Problem) -> int:
@@ -139,8 +182,18 @@ def run_study(
     if initial is None:
         if samples is None:
             raise ConfigError("give initial states or a number of samples")
-        if radius < 0 or not np.isfinite(radius):
+        if not (isinstance(radius, (int, float, np.floating)) and np.isfinite(radius) and radius >= 0):
             raise ConfigError(f"--radius must be a finite non-negative number, got {radius}")
+        reach = float(np.abs(np.asarray(sim.initial_state, dtype=float)).max()) + float(radius)
+        if reach > MAX_STATE:
+            raise ConfigError(
+                f"--radius {radius:g}: the box initial_state ± R reaches |x| = {reach:.3g}, beyond {MAX_STATE:g} "
+                "where the plant counts as blown up"
+            )
+        xi_c = np.array([*sim.initial_state, *sim.initial_compensator], dtype=float)
+        with np.errstate(all="ignore"):
+            v_c = ref.v[0] + K @ (model.phi(xi_c) - ref.z[0]) if len(ref.v) else np.zeros(model.n_v)
+        check_initial_state(model, xi_c, v_c, where=f"{problem.source}: [simulation] (the centre of the box)")
         x0 = box_samples(sim.initial_state, radius, samples, seed)
         y0 = np.broadcast_to(np.array(sim.initial_compensator, dtype=float), (samples, r))
         source = {"kind": "box", "center": list(sim.initial_state), "radius": radius, "seed": seed, "samples": samples}
@@ -152,6 +205,7 @@ def run_study(
         else:
             y0 = np.broadcast_to(np.array(sim.initial_compensator, dtype=float), (len(x0), r))
         source = source or {"kind": "array", "samples": len(x0)}
+    _require_finite_start(model, x0, y0)
     plant_opts = {"method": sim.method, "rtol": sim.rtol, "atol": sim.atol}
     checked = list(range(min(int(check), len(x0)))) if integrator == "rk4" else []
     controller = TrackingController(K, ref)
