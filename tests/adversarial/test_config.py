@@ -319,8 +319,25 @@ CASES = [
         "cfg-operating-point-feedback-boundary",
         ["export", "{config}", "--lang", "c", "--out", "{out}"],
         2,
-        r"operating_point: .* is on the chart boundary: the denominator .*x3.* of feedback is 0",
+        r"operating_point: .* is on the chart boundary: the factor .*x3.* of a denominator of feedback is 0",
         replace=[("operating_point = [0.5, 0.2, 0.1, 0.2, 0.0]", "operating_point = [0.5, 0.2, -1.0, 0.2, 0.0]")],
+    ),
+    Case(
+        "cfg-parameter-scaled-denominator-passes",  # k (1 + x2) with k = 1e-300: the chart boundary is 1 + x2 = 0
+        ["export", "{config}", "--lang", "c", "--out", "{out}"],
+        0,
+        config=DIWOLD.replace('name = "diwold"', 'name = "diwold"\n[parameters]\nk = 1e-300')
+        .replace('"(1 + x2)*u"]', '"k*(1 + x2)*u"]')
+        .replace('"x2**2 + x2 + x1*u"', '"x2**2 + x2 + k*x1*u"')
+        .replace('feedback = ["v/(1 + x2)"]', 'feedback = ["v/(k*(1 + x2))"]'),
+        outputs=True,
+    ),
+    Case(
+        "cfg-plan-goal-huge",
+        ["plan", "{config}", "--out", "{out}"],
+        2,
+        r"\[plan\] goal: 1e\+09 exceeds 1e\+08",
+        replace=[("goal = [0.4,", "goal = [1e9,")],
     ),
     Case(
         "cfg-operating-point-huge",

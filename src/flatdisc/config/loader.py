@@ -502,17 +502,17 @@ def _check_operating_point(sys_t: Reader, system: ContinuousSystem, cert: Certif
     ]
     sources += [("coordinates", e) for e in cert.coordinates] + [("dynamics", e) for e in system.dynamics]
     for key, e in sources:
-        d = sp.denom(sp.together(e))
-        if d.is_number or not d.free_symbols <= set(subs):
-            continue  # a denominator in u or v: the operating point does not fix it
-        terms = [number(t) for t in sp.Add.make_args(sp.expand(d))]
-        value = number(d)
-        scale = max(1.0, sum(abs(t) for t in terms))
-        if not math.isfinite(value.real) or abs(value) <= ON_BOUNDARY * scale:
-            raise ConfigError(
-                f"{where} is on the chart boundary: the denominator {sp.sstr(d)} of {key} is "
-                f"{value.real:.3g} there (move it off {sp.sstr(d)} = 0)"
-            )
+        for d in _factors(sp.denom(sp.together(e))):
+            if not d.free_symbols & set(xi) or not d.free_symbols <= set(subs):
+                continue  # a condition on the parameters only, or a factor in u or v
+            terms = [number(t) for t in sp.Add.make_args(sp.expand(d))]
+            value = number(d)
+            scale = max(1.0, sum(abs(t) for t in terms))
+            if not math.isfinite(value.real) or abs(value) <= ON_BOUNDARY * scale:
+                raise ConfigError(
+                    f"{where} is on the chart boundary: the factor {sp.sstr(d)} of a denominator of {key} is "
+                    f"{value.real:.3g} there (move it off {sp.sstr(d)} = 0)"
+                )
     J = np.empty((len(xi), len(xi)))
     for i, phi in enumerate(cert.coordinates):
         for j, s in enumerate(xi):
@@ -523,3 +523,14 @@ def _check_operating_point(sys_t: Reader, system: ContinuousSystem, cert: Certif
             f"{where} is on the chart boundary: DΦ is singular there (det DΦ = 0; singular values "
             f"{', '.join(f'{c:.3g}' for c in sigma)})"
         )
+
+
+def _factors(d: sp.Expr) -> list[sp.Expr]:
+    """The irreducible factors of a denominator (its multiplicative terms where it is not
+    a polynomial), without multiplicities."""
+    if d.is_number:
+        return []
+    try:
+        return [f for f, _ in sp.factor_list(d)[1]]
+    except (sp.PolynomialError, sp.GeneratorsNeeded, NotImplementedError, TypeError, ValueError):
+        return [t.as_base_exp()[0] for t in sp.Mul.make_args(d)]

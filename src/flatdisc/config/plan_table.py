@@ -21,6 +21,8 @@ from ..errors import ConfigError
 from ..planning.spec import Bound, PlanSpec
 from .reader import Reader
 
+MAX_STATE = 1e8  # as config.loader.MAX_STATE: a boundary state beyond it is a blown-up plant
+
 KEYS = (
     "start",
     "goal",
@@ -68,6 +70,9 @@ def plan_table(
         if len(vals) not in (n, n + r):
             expected = f"{n} (x) or {n + r} (x, y)" if r else f"{n}"
             raise ConfigError(f"{tab.where(key)}: has {len(vals)} entries, expected {expected}")
+        big = [c for c in vals if abs(c) > MAX_STATE]
+        if big:
+            raise ConfigError(f"{tab.where(key)}: {big[0]:g} exceeds {MAX_STATE:g}, where the plant counts as blown up")
         ends[key] = vals
     if ("steps" in tab.data) == ("horizon" in tab.data):
         raise ConfigError(f"{tab.source}: [plan] needs exactly one of steps and horizon")
