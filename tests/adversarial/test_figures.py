@@ -227,3 +227,41 @@ def test_api_plot_draws_hostile_names_and_raises_a_typed_error(tmp_path, monkeyp
     assert issubclass(FigureError, OutputError) and FigureError.exit_code == 2
     result.write(tmp_path / "out")
     assert sorted(f.name for f in (tmp_path / "out").iterdir()) == ["summary.json", "trajectory.csv"]
+
+
+def test_a_long_title_is_shrunk_to_the_figure_width(tmp_path):
+    """A 500-character name is cut to MAX_NAME characters and the title's font shrunk
+    until it fits the figure's width."""
+    cfg = tmp_path / "case.toml"
+    cfg.write_text(SEED_SHORT.replace(NAME, f"name = '{'$n' * 250}'"))
+    fig = fd.run(cfg, progress=False).plot()
+    title = fig._suptitle
+    assert drawn_text(title.get_text()).startswith(shorten("$n" * 250) + ":")
+    assert title.get_window_extent(fig.canvas.get_renderer()).width <= fig.bbox.width
+
+
+def test_every_figure_function_raises_a_figure_error(monkeypatch):
+    """convergence/tracking as PNG and as Figure: a draw that fails (here: one flat-output
+    name for two outputs) or a renderer that fails is a FigureError, never the raw error."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from flatdisc.figures import comparison
+
+    h = [0.1, 0.05]
+    curves = [("$\\frac{$", list(zip(h, h, strict=True)))]
+    t = np.linspace(0.0, 1.0, 5)
+    run = SimpleNamespace(t=t, flat_plant=np.c_[t, t], flat_ref=np.zeros((5, 2)))
+    assert comparison.tracking_png([("$$", run)], ["\\frac{", "x"], "$")[:4] == b"\x89PNG"
+    with pytest.raises(FigureError, match="IndexError"):
+        comparison.tracking_png([("a", SimpleNamespace(t=t, flat_plant=np.c_[t], flat_ref=np.c_[t]))], ["x", "y"], "t")
+    monkeypatch.setattr(render, "_filled", _broken)
+    for call in (
+        lambda: comparison.convergence_png(curves, "t"),
+        lambda: comparison.convergence_figure(curves, "t"),
+        lambda: comparison.tracking_png([("a", run)], ["x", "y"], "t"),
+        lambda: comparison.tracking_figure([("a", run)], ["x", "y"], "t"),
+    ):
+        with pytest.raises(FigureError, match="RuntimeError: the renderer is broken"):
+            call()

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..simulation.closed_loop import ClosedLoopResult
 from .render import render_figure, render_png
-from .text import literal
+from .text import fit_width, literal
 from .text import tex as _tex
 
 if TYPE_CHECKING:
@@ -104,7 +104,7 @@ def _convergence_draw(
             )
         ax.set_xlabel("step $h$ [s]")
         ax.set_ylabel(r"global error $\max_k \|\xi_k - \xi(kh)\|_\infty$")
-        ax.set_title(literal(title))
+        fit_width(ax.set_title(literal(title)))
         ax.legend(
             handles=handles,
             fontsize=6,
@@ -154,6 +154,6 @@ def _tracking_draw(
             ax.set_title(rf"$\varphi_{i + 1}$ = {_tex(flat_names[i])}")
         handles, labels = axes[0][0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="outside lower center", ncol=min(3, max(1, len(labels))), fontsize=6)
-        fig.suptitle(literal(f"{title}: tracking error of the flat outputs"))
+        fit_width(fig.suptitle(literal(f"{title}: tracking error of the flat outputs")))
 
     return draw

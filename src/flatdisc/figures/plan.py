@@ -14,7 +14,7 @@ from ..planning.plan import Plan
 from .labels import unit_groups
 from .render import render_figure, render_png
 from .run import MAX_MARKERS, _bracket, _legend_on_top
-from .text import literal
+from .text import fit_width, literal
 from .text import tex as _tex
 
 if TYPE_CHECKING:
@@ -171,6 +171,6 @@ def _draw(
             else:
                 a.set_xlabel("time $t$ [s]")
             _legend_on_top(a)
-        fig.suptitle(literal(title), fontsize=8)
+        fit_width(fig.suptitle(literal(title), fontsize=8))
 
     return draw

@@ -14,7 +14,7 @@ import numpy as np
 from ..simulation.closed_loop import ClosedLoopResult
 from .labels import unit_groups
 from .render import render_figure, render_png
-from .text import literal, tex, unit_text
+from .text import fit_width, literal, tex, unit_text
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -201,6 +201,6 @@ def _draw(
         _legend_on_top(ax, handles)
 
         status = "" if result.complete else "  —  INCOMPLETE: left the chart"
-        fig.suptitle(literal(title) + status)
+        fit_width(fig.suptitle(literal(title) + status))
 
     return draw

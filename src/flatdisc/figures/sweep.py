@@ -9,7 +9,7 @@ import numpy as np
 
 from ..simulation.sweep import COMPLETE, SweepResult
 from .render import render_figure, render_png
-from .text import literal, shorten
+from .text import fit_width, literal, shorten
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -63,12 +63,13 @@ def _draw(result: SweepResult, name: str) -> Callable[[Figure], None]:
                 ax.text(0.5, 0.5, "no complete samples", ha="center", va="center", transform=ax.transAxes)
             ax.set_xlabel(label)
             ax.set_ylabel("samples")
-        fig.suptitle(
+        title = fig.suptitle(
             literal(
                 f"{shorten(name)}: {r.count} samples, {counts['complete']} complete, "
                 f"{counts['chart_exit']} left the chart, {counts['plant_failure']} plant failures"
             ),
             fontsize=8,
         )
+        fit_width(title)
 
     return draw

@@ -20,6 +20,10 @@ would escape it, so a trailing run of backslashes is drawn as ``$\\backslash…$
 from __future__ import annotations
 
 import re
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from matplotlib.text import Text
 
 MAX_NAME = 40
 """Characters of a config name shown in a figure title (longer names end in "…")."""
@@ -75,3 +79,20 @@ def tex(latex: str, limit: int = MAX_LATEX) -> str:
 def unit_text(unit: str) -> str:
     """A unit as literal text of at most :data:`MAX_UNIT` characters."""
     return literal(unit, MAX_UNIT)
+
+
+MIN_FONT_SIZE = 5.0
+"""The smallest font size :func:`fit_width` shrinks a title to (points)."""
+
+
+def fit_width(text: Text, *, fraction: float = 0.98) -> None:
+    """Shrink the font of ``text`` (a title) so that it is at most ``fraction`` of its
+    figure's width (never below :data:`MIN_FONT_SIZE`); a title that fits is left alone."""
+    fig = text.get_figure(root=True)
+    try:
+        width = text.get_window_extent(fig.canvas.get_renderer()).width
+    except AttributeError:  # a canvas without a renderer (not Agg): leave the title as it is
+        return
+    room = fraction * fig.bbox.width
+    if width > room > 0:
+        text.set_fontsize(max(MIN_FONT_SIZE, text.get_fontsize() * room / width))
