@@ -347,6 +347,14 @@ CASES = [
         replace=[("operating_point = [0.5,", "operating_point = [1e300,")],
     ),
     Case(
+        "cfg-compare-initial-state-on-boundary",
+        ["compare", "{config}", "--out", "{out}"],
+        2,
+        r"\[simulation\]: the initial state .* \[0.5, -1\] is outside the chart",
+        config=DIWOLD,
+        replace=[("initial_state = [0.5, 0.5]", "initial_state = [0.5, -1.0]")],
+    ),
+    Case(
         "cfg-sweep-radius-1e300",
         ["sweep", "{config}", "--samples", "3", "--radius", "1e300", "--out", "{out}"],
         2,

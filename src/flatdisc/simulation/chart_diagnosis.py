@@ -187,6 +187,25 @@ def check_initial_state(model: DiscreteModel, xi0: np.ndarray, v0: np.ndarray, *
     )
 
 
+def check_problem_start(problem, model: DiscreteModel, structure, *, where: str = "") -> None:
+    """:func:`check_initial_state` for the [simulation] start ξ₀ = (x₀, y₀) of ``problem``
+    on ``model``, with the first input v₀ = v*[0] + K(Φ(ξ₀) − z*[0]) of its [controller]
+    and [reference] (v₀ = 0 without them): for studies that run several loops (sweep,
+    compare), before the first of them. ``structure``: the continuous flat structure."""
+    from ..control.gain import tracking_gain
+    from ..control.reference import discrete_reference
+
+    sim = problem.simulation
+    xi0 = np.array([*sim.initial_state, *sim.initial_compensator], dtype=float)
+    v0 = np.zeros(model.n_v)
+    if problem.controller is not None and problem.reference is not None:
+        K = tracking_gain(problem.controller, model.linear.A_h, model.linear.B_h)
+        ref = discrete_reference(model.linear, structure, problem.reference, problem.time, 1)
+        with np.errstate(all="ignore"):
+            v0 = ref.v[0] + K @ (model.phi(xi0) - ref.z[0])
+    check_initial_state(model, xi0, v0, where=where or f"{problem.source}: [simulation]")
+
+
 def _require_inside(model: DiscreteModel, xi0: np.ndarray, v0: np.ndarray, lead: str, state: str) -> np.ndarray:
     """Φ(ξ₀), after checking that it is finite, that no chart boundary factor is undefined
     or vanishes at (ξ₀, v₀) and that ψ(ξ₀, v₀) is defined; else a :class:`ConfigError`."""

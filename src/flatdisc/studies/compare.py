@@ -39,6 +39,7 @@ from ..errors import ChartError, ConfigError, InputError
 from ..maps import Alpha, DiscretizationMap, Exact
 from ..model.system import ContinuousSystem
 from ..scheme.lifted import DiscreteModel
+from ..simulation.chart_diagnosis import check_problem_start
 from ..simulation.closed_loop import ClosedLoopResult
 from ..simulation.plant import Plant
 from .experiment import problem_plant, simulate_problem
@@ -263,6 +264,7 @@ def compare(
         raise ConfigError(f"{problem.source}: `flatdisc compare` needs [reference], [controller] and [simulation]")
     if levels < 2:
         raise ConfigError("compare needs at least two step sizes")
+    check_problem_start(problem, base, vc.structure)  # before any loop: ξ₀ inside the chart
     hs = problem.h / 2.0 ** np.arange(levels)
     results = {name: SchemeResult(name, expected_order(name, order, vc.kappa)) for name, _, order in SCHEMES}
     done = 0
