@@ -10,6 +10,7 @@ import argparse
 import importlib
 import os
 import sys
+import threading
 import traceback
 import warnings
 from collections.abc import Callable, Sequence
@@ -111,6 +112,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # Ctrl-C while importing the commands or while parsing
         print("flatdisc: interrupted", file=sys.stderr)
         return 130
+    finally:
+        _stop_progress_timers()
+
+
+def _stop_progress_timers() -> None:
+    """Cancel the progress timers an interrupted command left pending: a late progress
+    line written by a daemon thread while the interpreter shuts down can abort it."""
+    from .io.progress import StderrProgress
+
+    for thread in threading.enumerate():
+        owner = getattr(getattr(thread, "function", None), "__self__", None)
+        if isinstance(thread, threading.Timer) and isinstance(owner, StderrProgress):
+            thread.cancel()
+            thread.join(timeout=1.0)
 
 
 def _main(argv: Sequence[str] | None) -> int:

@@ -7,6 +7,8 @@ where Ctrl-C is one line ``flatdisc: interrupted`` and exit code 130, not a trac
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -16,7 +18,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         from flatdisc.cli import main as cli_main
 
-        return cli_main(argv)
+        code = cli_main(argv)
     except KeyboardInterrupt:
         print("flatdisc: interrupted", file=sys.stderr)
-        return 130
+        code = 130
+    # the command is over: a Ctrl-C during the interpreter's shutdown (which restores the
+    # default handler) would otherwise end the process silently by the signal
+    with contextlib.suppress(ValueError, OSError):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return code
