@@ -265,3 +265,23 @@ def test_every_figure_function_raises_a_figure_error(monkeypatch):
     ):
         with pytest.raises(FigureError, match="RuntimeError: the renderer is broken"):
             call()
+
+
+def test_characters_without_a_glyph_are_one_warning_line(tmp_path, monkeypatch, capsys):
+    """A name and a unit in CJK script (not in DejaVu Sans): the figure is drawn, and
+    matplotlib's many two-line glyph warnings become one line naming the characters."""
+    import warnings
+
+    cfg = tmp_path / "case.toml"
+    cfg.write_text(
+        SEED_SHORT.replace(NAME, "name = '名前'").replace(UNITS_AT, f"{UNITS_AT}\nstate_units = ['米', 'm', 'm', 'm']")
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # a glyph warning passed on would fail the command
+        code = main(["run", str(cfg), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    glyphs = [line for line in err.splitlines() if "drawn as boxes" in line]
+    assert glyphs == ["flatdisc: warning: figure.png: characters its font does not have are drawn as boxes: 名 前 米"]
+    assert "UserWarning" not in err
+    assert (tmp_path / "out" / "figure.png").read_bytes()[:4] == b"\x89PNG"

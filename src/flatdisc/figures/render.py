@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import re
 import sys
+import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -93,16 +94,40 @@ def _figure_error(exc: Exception) -> FigureError:
     return exc if isinstance(exc, FigureError) else FigureError(f"figure not drawn: {reason(exc)}")
 
 
+_MISSING_GLYPH = re.compile(r"Glyph (\d+) .*missing from (current )?font")
+"""matplotlib's UserWarning for a character its font does not have (drawn as a box)."""
+
+
 def png_or_warning(make: Callable[[], bytes], file: str) -> bytes | None:
     """``make()`` (the PNG bytes of ``file``), or None after one line on stderr
     ``flatdisc: warning: figure not drawn: FILE: Kind: reason``: a figure is never what stops
     a command, which writes its other outputs and exits as it would have. Any exception
-    counts (an unparsable label, a font, memory); KeyboardInterrupt and SystemExit do not."""
-    try:
-        return make()
-    except Exception as exc:
-        print(f"flatdisc: warning: figure not drawn: {file}: {reason(exc)}", file=sys.stderr)
-        return None
+    counts (an unparsable label, a font, memory); KeyboardInterrupt and SystemExit do not.
+    matplotlib's warnings for characters the font lacks become one line naming them; its
+    other warnings are passed on under the caller's filters."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            png: bytes | None = make()
+        except Exception as exc:
+            print(f"flatdisc: warning: figure not drawn: {file}: {reason(exc)}", file=sys.stderr)
+            png = None
+    missing: list[str] = []
+    seen: set[tuple[str, type[Warning], str, int]] = set()
+    for w in caught:
+        glyph = _MISSING_GLYPH.search(str(w.message))
+        if glyph:  # matplotlib warns once per character and drawing pass: one line for all
+            if chr(int(glyph.group(1))) not in missing:
+                missing.append(chr(int(glyph.group(1))))
+        elif (key := (str(w.message), w.category, w.filename, w.lineno)) not in seen:
+            seen.add(key)
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)  # under the caller's filters
+    if missing and png is not None:
+        print(
+            f"flatdisc: warning: {file}: characters its font does not have are drawn as boxes: {' '.join(missing)}",
+            file=sys.stderr,
+        )
+    return png
 
 
 def discard_stale(out_dir: Path, file: str) -> None:
