@@ -7,6 +7,7 @@ Exit codes: 0 success, 2 bad usage or bad input file, 3 a mathematical refusal.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -111,9 +112,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _main(argv)
     except KeyboardInterrupt:  # Ctrl-C while importing the commands or while parsing
         print("flatdisc: interrupted", file=sys.stderr)
+        _interrupt_handled()
         return 130
     finally:
         _stop_progress_timers()
+
+
+def _interrupt_handled() -> None:
+    """Clear CPython's flag of an unhandled KeyboardInterrupt (see
+    :func:`flatdisc_console.interrupt_handled`), else the exit status is -2, not 130."""
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
 
 
 def _stop_progress_timers() -> None:
@@ -166,6 +177,7 @@ def _main(argv: Sequence[str] | None) -> int:
         return _error(exc, debug, "MemoryError", "the problem is too large for this machine's memory", 2)
     except KeyboardInterrupt:
         print("flatdisc: interrupted", file=sys.stderr)
+        _interrupt_handled()
         return 130
     except BrokenPipeError:
         # the reader (e.g. `| head`) went away: stop quietly, as Unix tools do

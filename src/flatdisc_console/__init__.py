@@ -22,8 +22,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("flatdisc: interrupted", file=sys.stderr)
         code = 130
+    if code == 130:
+        interrupt_handled()
     # the command is over: a Ctrl-C during the interpreter's shutdown (which restores the
     # default handler) would otherwise end the process silently by the signal
     with contextlib.suppress(ValueError, OSError):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     return code
+
+
+def interrupt_handled() -> None:
+    """Tell CPython that the KeyboardInterrupt was handled. An interrupt that passed through
+    code run by ``PyRun_*`` (some imports do) sets ``_Py_UnhandledKeyboardInterrupt``, which
+    is not cleared when the exception is caught later; at exit CPython then kills itself
+    with SIGINT (exit status -2 instead of 130)."""
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0

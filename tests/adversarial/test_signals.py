@@ -63,7 +63,7 @@ def test_console_script_is_the_wrapper():
     assert pyproject["project"]["scripts"]["flatdisc"] == "flatdisc_console:main"
 
 
-@pytest.mark.parametrize("delay", [0.3, 0.8])
+@pytest.mark.parametrize("delay", [0.3, 0.5, 0.6, 0.7, 0.8])
 def test_ctrl_c_during_the_imports_is_one_line(delay, tmp_path):
     """SIGINT while flatdisc (SymPy, SciPy, matplotlib) is still being imported."""
     proc = subprocess.Popen(
