@@ -21,7 +21,13 @@ from ..errors import ConfigError, MapError
 from ..io.progress import StderrProgress
 from ..maps import Alpha, Custom, DiscretizationMap, Exact
 from ..model.expressions import parse_expression
-from ..model.system import Certificate, ContinuousSystem
+from ..model.system import (
+    Certificate,
+    ContinuousSystem,
+    check_parameter_values,
+    model_expressions,
+    with_parameter_values,
+)
 from .plan_table import plan_table
 from .problem import Problem, SimulationSpec
 from .reader import Reader, check_numbers, declare, declare_states_inputs, read_header, read_toml
@@ -217,6 +223,7 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
     """The sections after [linearization]: discretization, reference, controller, simulation."""
     x, u, params, op = system.states, system.inputs, system.parameters, system.operating_point
     y = cert.compensator_states
+    check_parameter_values(model_expressions(system, cert, source), params)  # k = 0 in v/k: named here
     sys_t = root.table("system")
     if op is not None and len(op) not in (len(x), len(x) + len(y)):
         raise ConfigError(
@@ -252,6 +259,8 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
             raise ConfigError(f"{ref.where('plan')}: the reference is the plan, but there is no [plan] table")
         if not reference_plan:
             reference = ref.exprs("flat_outputs", {"t": t, **{p.name: p for p in params}}, length=len(u))
+            where = [ref.where("flat_outputs", i) for i in range(len(reference))]
+            reference = with_parameter_values(zip(where, reference), params, what="a reference evaluated in t")
 
     controller = _controller(root.table("controller", required=False), len(u), len(x) + len(y))
     simulation = _simulation(root.table("simulation", required=False), len(x), len(y))

@@ -15,7 +15,7 @@ from typing import Any
 import sympy as sp
 
 from ..errors import ConfigError
-from ..model.expressions import RESERVED, parse_expression
+from ..model.expressions import name_problem, parse_expression
 
 
 def finite_number(value: Any) -> bool:
@@ -132,12 +132,9 @@ def declare(
 ) -> tuple[sp.Symbol, ...]:
     out = []
     for i, name in enumerate(names):
-        if not name.isidentifier() or name.startswith("_"):
-            raise ConfigError(
-                f"{reader.where(key, i)}: '{name}' is not a valid symbol name (a letter, then letters, digits, _)"
-            )
-        if name in RESERVED:
-            raise ConfigError(f"{reader.where(key, i)}: '{name}' is the name of a function or constant")
+        problem = name_problem(name)  # ASCII identifiers only; no keyword, function or constant
+        if problem:
+            raise ConfigError(f"{reader.where(key, i)}: {problem}")
         if name in taken:
             raise ConfigError(f"{reader.where(key, i)}: symbol '{name}' is declared twice")
         sym = sp.Symbol(name, **(assumptions or {"real": True}))

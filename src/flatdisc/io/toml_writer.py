@@ -1,7 +1,8 @@
 """A small TOML writer for flatdisc's own configs (the standard library only reads TOML).
 
 Top-level keys, then one ``[table]`` per top-level mapping; mappings inside a table are
-written inline (``plant = { method = "RK45" }``). Strings are written as TOML basic strings.
+written inline (``plant = { method = "RK45" }``). Strings are written as TOML basic strings,
+SymPy expressions as the string of their ``sstr`` text (which the restricted parser reads back).
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ import json
 import math
 from collections.abc import Mapping
 from typing import Any
+
+import sympy as sp
 
 from ..errors import OutputError
 
@@ -25,6 +28,10 @@ def toml_value(v: Any) -> str:
         return repr(v)
     if isinstance(v, str):
         return json.dumps(v, ensure_ascii=False)  # JSON string escapes are valid TOML basic strings
+    if isinstance(v, sp.Basic):  # an expression: SymPy's text, which the restricted parser reads back
+        if v.has(sp.I, sp.zoo, sp.nan, sp.oo, sp.S.NegativeInfinity):
+            raise OutputError(f"TOML output of an expression that is not real and finite: {sp.sstr(v):.80}")
+        return json.dumps(sp.sstr(v), ensure_ascii=False)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, Mapping):

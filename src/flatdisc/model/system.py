@@ -8,7 +8,7 @@ goes through :func:`flatdisc.model.expressions.parse_expression`.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import sympy as sp
@@ -65,7 +65,84 @@ class ContinuousSystem:
             raise ConfigError(
                 f"{self.name}: parameter(s) {', '.join(missing)} are symbolic; give numeric values to build numerics"
             )
-        return {p: sp.Rational(repr(float(v))) for p, v in self.parameters.items()}
+        values = {p: sp.Rational(repr(float(v))) for p, v in self.parameters.items()}
+        check_parameter_values(
+            ((f"{self.name}: dynamics[{i}]", e) for i, e in enumerate(self.dynamics)), self.parameters
+        )
+        return values
+
+
+def _values(parameters: Mapping[sp.Symbol, float | None]) -> dict[sp.Symbol, sp.Rational]:
+    """The numeric parameter values as exact rationals of their decimal text (0.05 → 1/20)."""
+    return {p: sp.Rational(repr(float(v))) for p, v in parameters.items() if v is not None}
+
+
+def _unreal(e: sp.Expr) -> sp.Expr | None:
+    """A constant part of ``e`` that is not a real number (or not finite), if any."""
+    for node in sp.preorder_traversal(e):
+        if node in (sp.zoo, sp.nan, sp.oo, sp.S.NegativeInfinity):
+            return node
+        if node.is_number and not node.is_Rational and node.is_extended_real is False:
+            return node
+    return None
+
+
+def check_parameter_values(items: Iterable[tuple[str, sp.Expr]], parameters: Mapping[sp.Symbol, float | None]) -> None:
+    """Each expression (``(where, expr)``) stays real and finite when the numeric parameter
+    values are substituted exactly: a value that makes a denominator vanish (k = 0 in
+    ``v/k``), a logarithm's argument zero or a root of a negative constant is a
+    :class:`ConfigError` naming the parameter(s), their value(s) and the expression.
+    Symbolic parameters stay symbols."""
+    values = _values(parameters)
+    if not values:
+        return
+    for where, expr in items:
+        used = {p: v for p, v in values.items() if p in expr.free_symbols}
+        if not used:
+            continue
+        bad = _unreal(expr.xreplace(used))
+        if bad is None:
+            continue
+        culprits = [p for p, v in used.items() if _unreal(expr.xreplace({p: v})) is not None] or list(used)
+        given = ", ".join(f"{p} = {parameters[p]:g}" for p in culprits)
+        why = "a denominator vanishes" if bad in (sp.zoo, sp.nan) else f"it contains {sp.sstr(bad)}"
+        raise ConfigError(
+            f"{where} = {_text(expr)} is not finite and real for the parameter value(s) {given} ({why}); "
+            "change the value or the expression"
+        )
+
+
+def with_parameter_values(
+    items: Iterable[tuple[str, sp.Expr]], parameters: Mapping[sp.Symbol, float | None], *, what: str = "evaluated"
+) -> tuple[sp.Expr, ...]:
+    """The expressions with the numeric parameters substituted exactly, for an expression that
+    must be evaluated numerically (a reference φ*(t)): a symbolic parameter in one is a
+    :class:`ConfigError` naming it, and so is a value that makes it not finite or not real."""
+    items = list(items)
+    symbolic = {p for p, v in parameters.items() if v is None}
+    for where, expr in items:
+        kept = sorted(str(p) for p in expr.free_symbols & symbolic)
+        if kept:
+            raise ConfigError(
+                f"{where}: parameter(s) {', '.join(kept)} are symbolic, but this expression is {what}: "
+                "give numeric values in [parameters]"
+            )
+    check_parameter_values(items, parameters)
+    values = _values(parameters)
+    return tuple(expr.xreplace({p: v for p, v in values.items() if p in expr.free_symbols}) for _, expr in items)
+
+
+def model_expressions(system: ContinuousSystem, certificate: Certificate, source: str) -> list[tuple[str, sp.Expr]]:
+    """(where, expression) of the dynamics and the certificate, for :func:`check_parameter_values`."""
+    out = [(f"{source}: [system] dynamics[{i}]", e) for i, e in enumerate(system.dynamics)]
+    for key in ("compensator_dynamics", "feedback", "coordinates"):
+        out += [(f"{source}: [linearization] {key}[{i}]", e) for i, e in enumerate(getattr(certificate, key))]
+    return out
+
+
+def _text(e: sp.Expr) -> str:
+    text = sp.sstr(e)
+    return text if len(text) <= 200 else text[:180] + "..."
 
 
 @dataclass(frozen=True)
