@@ -22,6 +22,7 @@ import sympy as sp
 from ..certificate.verify import verify
 from ..config import Problem, from_dict
 from ..errors import ConfigError
+from ..io.limits import require_analyze_states
 from ..model.display import shown_text
 from ..model.expressions import parse_expression
 from .construction import construct_flat_output
@@ -54,6 +55,9 @@ def analyze_file(
     call's wall time (reading, verifying, discretizing, testing, checking)."""
     t0 = time.perf_counter()
     data, source = read_toml(path)
+    declared = data.get("system", {}).get("states") if isinstance(data.get("system"), dict) else None
+    if isinstance(declared, list):  # n ≤ n + r: refused before the certificate is derived or verified
+        require_analyze_states(len(declared), f"{source}: [system] states")
     if is_discrete(data):
         if scheme is not None or system is not None:
             raise ConfigError(
@@ -104,6 +108,7 @@ def analyze_original(
     """The Euler or RK4 map of the original system x' = f(x, u), analysed without a certificate."""
     if scheme not in ("euler", "rk4"):
         raise ConfigError(f"--system original needs --scheme euler or rk4, got {scheme!r}")
+    require_analyze_states(problem.system.n, f"{problem.source}: [system] states")
     t0 = time.perf_counter()
     ds = discretize_problem(problem, scheme, system="original")  # type: ignore[arg-type]
     build = time.perf_counter() - t0
@@ -135,6 +140,8 @@ def analyze_problem(
         raise ConfigError(
             "the flat scheme discretizes the extended system through Φ; --system original needs euler or rk4"
         )
+    n_tested = problem.system.n + len(problem.certificate.compensator_states)  # the map of ξ = (x, y)
+    require_analyze_states(n_tested, f"{problem.source}: [system] states and [linearization] compensator_states")
     t0 = time.perf_counter()
     say("verifying the certificate")
     vc = verify(problem.system, problem.certificate)
@@ -171,6 +178,7 @@ def analyze_discrete(
 ) -> dict[str, Any]:
     """Analyse x⁺ = f(x, u): the test, the all-h certificate, a flat output."""
     say = progress or _quiet
+    require_analyze_states(ds.n, ds.name)
     t0 = time.perf_counter()
     say(f"forward-flatness test ({ds.n} states, {ds.m} inputs)")
     test = numerical(

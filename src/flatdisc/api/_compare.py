@@ -13,6 +13,7 @@ from ..certificate.verify import VerifiedCertificate
 from ..config import Problem
 from ..errors import InputError
 from ..io.files import finite_json
+from ..io.limits import MAX_COMPARE_LEVELS, MAX_COMPARE_STEPS, require_analyze_states, require_steps
 from ..io.progress import Progress, StderrProgress
 from ..model.display import shown_latex
 from ..studies.compare import SchemeResult, total_ticks
@@ -119,14 +120,30 @@ class CompareResult:
         )
 
 
+def _require_limits(problem: Problem, levels: int) -> None:
+    """The comparison's size, refused before any work: the difference-flatness verdicts test
+    the map of ξ = (x, y), and the finest level runs horizon/(h/2^(levels−1)) steps."""
+    r = len(problem.certificate.compensator_states)
+    require_analyze_states(problem.system.n + r, f"{problem.source}: compare's difference-flatness verdicts")
+    if problem.simulation is not None and isinstance(problem.h, (int, float)):
+        require_steps(
+            problem.simulation.horizon / problem.h * 2.0 ** (levels - 1),
+            f"{problem.source}: compare --levels {levels} (h/2^{levels - 1} over the horizon "
+            f"{problem.simulation.horizon:g} s)",
+            limit=MAX_COMPARE_STEPS,
+            hint="use fewer levels, a shorter horizon or a larger h",
+        )
+
+
 def compare(config: Config | None = None, *, levels: int = 5, progress: bool = True) -> CompareResult:
     """Compare the schemes on ``config`` (a path, a :class:`Problem`, or None for the
     bundled seed example) with ``levels`` step sizes h, h/2, …, h/2^(levels−1).
     ``progress``: progress lines (or a bar on a terminal) on stderr."""
     t0 = time.perf_counter()
-    if not isinstance(levels, (int, np.integer)) or not 2 <= levels <= 10:
-        raise InputError(f"levels must be an integer from 2 to 10, got {levels!r}")
+    if not isinstance(levels, (int, np.integer)) or not 2 <= levels <= MAX_COMPARE_LEVELS:
+        raise InputError(f"levels must be an integer from 2 to {MAX_COMPARE_LEVELS}, got {levels!r}")
     problem = as_problem(config, default_seed=True)
+    _require_limits(problem, int(levels))
     with StderrProgress("compare", delay=2.0 if progress else float("inf")) as lines:
         lines("verifying the certificate and building the models")
         vc, model, _, _ = prepare(problem, allow_unstable=True)

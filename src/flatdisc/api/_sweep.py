@@ -11,6 +11,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..io.files import finite_json
+from ..io.limits import MAX_SAMPLES
 from ..studies.monte_carlo import (
     DEFAULT_CHECK,
     DEFAULT_RADIUS,
@@ -26,8 +27,6 @@ from ._common import Config, as_problem, head
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
-
-MAX_SAMPLES = 1_000_000  # the batched loop holds all samples in memory at once
 
 
 @dataclass(repr=False)

@@ -10,6 +10,7 @@ from pathlib import Path
 from .. import api
 from ..examples_path import bundled_example
 from ..io.files import json_text
+from ..io.limits import MAX_COMPARE_LEVELS
 from .analyze import process_seconds
 from .options import integer, output_folder
 
@@ -23,7 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print compare.json on stdout")
     p.add_argument("--markdown", action="store_true", help="print the comparison as a Markdown table")
     p.add_argument(
-        "--levels", type=integer(2, 10), default=5, help="number of step sizes, halving from the config's h (default 5)"
+        "--levels",
+        type=integer(2, MAX_COMPARE_LEVELS),
+        default=5,
+        help="number of step sizes, halving from the config's h (default 5)",
     )
     p.set_defaults(func=run)
 

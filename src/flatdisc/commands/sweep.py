@@ -8,9 +8,9 @@ import sys
 from pathlib import Path
 
 from .. import api
-from ..api._sweep import MAX_SAMPLES
 from ..examples_path import bundled_example
 from ..io.files import json_text
+from ..io.limits import MAX_SAMPLES, MAX_SUBSTEPS
 from ..studies.monte_carlo import DEFAULT_CHECK, DEFAULT_RADIUS, DEFAULT_SUBSTEPS
 from .options import integer, output_folder, real
 
@@ -50,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--substeps",
-        type=integer(1, 10_000),
+        type=integer(1, MAX_SUBSTEPS),
         default=DEFAULT_SUBSTEPS,
         help=f"RK4 steps per sample interval (default {DEFAULT_SUBSTEPS})",
     )

@@ -18,6 +18,7 @@ import sympy as sp
 from ..certificate.derive import derive
 from ..control.spec import ControllerSpec
 from ..errors import ConfigError, MapError
+from ..io.limits import require_states, require_steps
 from ..io.progress import StderrProgress
 from ..maps import Alpha, Custom, DiscretizationMap, Exact
 from ..model.expressions import parse_expression
@@ -65,6 +66,7 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
     sys_t = root.table("system")
     sys_t.only("states", "inputs", "dynamics", "operating_point", "state_units", "input_units")
     x, u = declare_states_inputs(sys_t, taken)
+    require_states(len(x), sys_t.where("states"), what="n")  # before any expression is parsed
     f = sys_t.exprs("dynamics", {s.name: s for s in (*x, *u, *params)}, length=len(x))
 
     lin = root.table("linearization")
@@ -223,6 +225,7 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
     """The sections after [linearization]: discretization, reference, controller, simulation."""
     x, u, params, op = system.states, system.inputs, system.parameters, system.operating_point
     y = cert.compensator_states
+    require_states(len(x) + len(y), f"{source}: [linearization] compensator_states")  # before any verification
     check_parameter_values(model_expressions(system, cert, source), params)  # k = 0 in v/k: named here
     sys_t = root.table("system")
     if op is not None and len(op) not in (len(x), len(x) + len(y)):
@@ -266,11 +269,7 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
     simulation = _simulation(root.table("simulation", required=False), len(x), len(y))
     if simulation is not None and not isinstance(h, sp.Symbol):
         steps = simulation.horizon / h
-        if steps > MAX_STEPS:
-            raise ConfigError(
-                f"{source}: [simulation] horizon {simulation.horizon:g} s is {steps:.3g} steps of "
-                f"h = {h:g}; at most {MAX_STEPS:g} are allowed"
-            )
+        require_steps(steps, f"{source}: [simulation] horizon {simulation.horizon:g} s with h = {h:g}")
         if round(steps) < 1 or abs(round(steps) * h - simulation.horizon) > 1e-9 * max(1.0, simulation.horizon):
             raise ConfigError(
                 f"{source}: [simulation] horizon {simulation.horizon:g} is not a positive multiple of h = {h:g}"
@@ -433,7 +432,6 @@ def _simulation(tab: Reader | None, n: int, r: int) -> SimulationSpec | None:
 
 
 MAX_STATE = 1e8  # as simulation.plant.BLOW_UP
-MAX_STEPS = 10_000_000
 
 
 #: h^κ for the longest chain κ (at most n + r − m + 1) must lie in [1/STEP_POWER_MAX, STEP_POWER_MAX]

@@ -12,17 +12,45 @@ from typing import TextIO
 
 
 class Progress:
-    def __init__(self, total: int, label: str = "", *, stream: TextIO | None = None, delay: float = 1.0) -> None:
+    """``done`` of ``total`` units of work: on a terminal (``enabled``) a bar redrawn in
+    place once ``delay`` seconds have passed; elsewhere (a pipe, a log file) one line
+    ``label: done/total (p%) [t s, eta s]`` once ``line_delay`` seconds have passed and
+    then at most every ``interval`` seconds, so a long loop is never silent."""
+
+    def __init__(
+        self,
+        total: int,
+        label: str = "",
+        *,
+        stream: TextIO | None = None,
+        delay: float = 1.0,
+        line_delay: float = 5.0,
+        interval: float = 10.0,
+    ) -> None:
         self.total = max(total, 1)
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
         self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
         self.start = time.perf_counter()
         self.delay = delay
+        self.line_delay, self.interval = line_delay, interval
+        self._next_line = self.start + line_delay
         self.shown = False
+
+    def _line(self, done: int) -> None:
+        now = time.perf_counter()
+        if now < self._next_line or done >= self.total:
+            return
+        self._next_line = now + self.interval
+        elapsed = now - self.start
+        frac = done / self.total
+        eta = f", eta {elapsed / frac - elapsed:.0f} s" if frac > 0 else ""
+        self.stream.write(f"{self.label}: {done}/{self.total} ({100 * frac:.0f}%) [{elapsed:.1f} s{eta}]\n")
+        self.stream.flush()
 
     def __call__(self, done: int) -> None:
         if not self.enabled:
+            self._line(done)
             return
         elapsed = time.perf_counter() - self.start
         if elapsed < self.delay and done < self.total:

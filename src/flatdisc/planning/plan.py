@@ -32,11 +32,12 @@ from scipy.optimize import minimize
 
 from ..chart_exit import ChartExit
 from ..errors import ChartError, ConfigError, PlanError
+from ..io.limits import MAX_BOUNDED_DECISIONS
 from ..scheme.codegen import VectorFunction
 from ..scheme.lifted import DiscreteModel
 from .basis import AffineFamily, affine_family, minimise
 from .parametrization import boundary_conditions, cost_matrix, parametrize
-from .spec import MAX_BOUNDED_DECISIONS, Bound, PlanSpec
+from .spec import Bound, PlanSpec
 
 __all__ = ["ActiveBound", "Plan", "plan", "plan_spec"]
 

@@ -7,10 +7,9 @@ import math
 from dataclasses import dataclass
 
 from ..errors import ConfigError
+from ..io.limits import MAX_PLAN_STEPS
 
 COSTS = ("input", "smooth")
-MAX_PLAN_STEPS = 200_000  # the sparse direct solve stays within seconds and ~1 GB below this
-MAX_BOUNDED_DECISIONS = 2_000  # SLSQP is dense: O(decisions³) per iteration
 BASES = ("auto", "free", "polynomial", "bspline")
 
 
@@ -69,7 +68,10 @@ class PlanSpec:
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
             raise ConfigError(f"plan steps must be a positive integer, not {self.steps!r}")
         if self.steps > MAX_PLAN_STEPS:
-            raise ConfigError(f"plan steps = {self.steps} exceeds the limit of {MAX_PLAN_STEPS} samples")
+            raise ConfigError(
+                f"plan steps = {self.steps:,} exceeds the limit of {MAX_PLAN_STEPS:,} samples; "
+                "shorten the plan's horizon or increase h"
+            )
         if self.coefficients is not None and (
             isinstance(self.coefficients, bool) or not isinstance(self.coefficients, int) or self.coefficients < 1
         ):

@@ -27,6 +27,7 @@ from ..errors import ConfigError
 from ..figures.render import discard_stale, png_or_warning
 from ..figures.sweep import histogram_png
 from ..io.files import csv_text, json_text, write_files
+from ..io.limits import MAX_RK4_SUBSTEPS, MAX_SAMPLE_STEPS, MAX_SAMPLES, MAX_STEPS, MAX_SUBSTEPS
 from ..io.progress import Progress
 from ..model.display import shown_text
 from ..simulation.chart_diagnosis import check_initial_state
@@ -76,6 +77,11 @@ def read_initial_states(path: Path, n: int, r: int, names: list[str], comp_names
             ) from None
         order = [first.index(c) for c in known if c in first]
         rows = rows[1:]
+    if len(rows) > MAX_SAMPLES:  # before a single row is converted
+        raise ConfigError(
+            f"{path}: {len(rows):,} initial states exceed the limit of {MAX_SAMPLES:,} samples per sweep; "
+            "split the file into several sweeps"
+        )
     values = []
     width = None
     for line, row in rows:
@@ -150,6 +156,45 @@ def _steps(problem: Problem) -> int:
     return steps
 
 
+def require_limits(problem: Problem, count: int, *, integrator: str, substeps: int, check: int) -> None:
+    """The sweep's size, refused before any work (see :mod:`flatdisc.io.limits`): ``count``
+    samples of K = horizon/h steps; the batched loop costs count·K controller and model
+    evaluations and count·K·substeps RK4 steps, each sample integrated by ``solve_ivp``
+    (every sample with ``integrator="solve_ivp"``, else the first ``check``) K intervals."""
+    sim = problem.simulation
+    if sim is None or not isinstance(problem.h, (int, float)):
+        return  # refused with its reason by prepare
+    steps = sim.horizon / problem.h
+    if count > MAX_SAMPLES:
+        raise ConfigError(
+            f"{count:,} samples exceed the limit of {MAX_SAMPLES:,} per sweep; split it into several sweeps"
+        )
+    if substeps > MAX_SUBSTEPS:
+        raise ConfigError(f"--substeps {substeps:,} exceeds the limit of {MAX_SUBSTEPS:,}")
+    where = f"{problem.source}: sweep of {count:,} samples × {steps:.6g} steps (horizon {sim.horizon:g} s, h = {problem.h:g})"
+    if count * steps > MAX_SAMPLE_STEPS:
+        raise ConfigError(
+            f"{where}: {count * steps:,.0f} sample-steps exceed the limit of {MAX_SAMPLE_STEPS:,}; "
+            "use fewer samples, a shorter horizon or a larger h"
+        )
+    if integrator == "rk4" and count * steps * substeps > MAX_RK4_SUBSTEPS:
+        raise ConfigError(
+            f"{where} × {substeps:,} substeps: {count * steps * substeps:,.0f} RK4 steps exceed the limit of "
+            f"{MAX_RK4_SUBSTEPS:,}; use fewer substeps or samples"
+        )
+    exact = count if integrator == "solve_ivp" else min(max(int(check), 0), count)
+    if exact * steps > MAX_STEPS:
+        what = (
+            "samples integrated by solve_ivp" if integrator == "solve_ivp" else "samples rerun by solve_ivp (--check)"
+        )
+        raise ConfigError(
+            f"{where}: {exact:,} {what} × {steps:.6g} steps = {exact * steps:,.0f} solve_ivp intervals exceed the "
+            f"limit of {MAX_STEPS:,}; use fewer samples"
+            + ("" if integrator == "solve_ivp" else " to --check")
+            + " or a shorter horizon"
+        )
+
+
 def run_study(
     problem: Problem,
     initial: np.ndarray | None = None,
@@ -171,6 +216,8 @@ def run_study(
     the integrator's accuracy."""
 
     timings: dict[str, float] = {}
+    count = len(np.atleast_2d(initial)) if initial is not None else int(samples or 0)
+    require_limits(problem, count, integrator=integrator, substeps=int(substeps), check=int(check))
     t0 = time.perf_counter()
     vc, model, K, _ = prepare(problem, allow_unstable=allow_unstable)
     sim = problem.simulation
