@@ -7,6 +7,7 @@ limit with its value (checked below)."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -265,3 +266,36 @@ def test_readme_lists_every_limit_with_its_value():
         row = next((line for line in section.splitlines() if f"`{name}`" in line), None)
         assert row is not None, f"{name} is not in README's Limits section"
         assert f"{value:,}" in row, f"{name} = {value:,} is not shown in its README row: {row}"
+
+
+def test_progress_prints_lines_where_there_is_no_terminal():
+    """Off a terminal, Progress writes 'label: done/total (p%) [t s, eta s]' lines (at most one
+    per interval), so a long loop is never silent; the bar's ``enabled`` stays off."""
+    import io
+
+    from flatdisc.io.progress import Progress
+
+    out = io.StringIO()
+    bar = Progress(50, "closed loop", stream=out, line_delay=0.0, interval=0.0)
+    for k in range(1, 51):
+        bar(k)
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert not bar.enabled and len(lines) == 49  # every call but the last (done = total)
+    done = [int(re.match(r"closed loop: (\d+)/50 \(\d+%\) \[", line).group(1)) for line in lines]
+    assert done == list(range(1, 50))
+
+
+def test_the_flatness_test_reports_each_distribution(tmp_path):
+    """analyze's progress names each D_k as the test reaches it (the slow part grows with k)."""
+    from flatdisc import api
+
+    cfg = tmp_path / "shift.toml"
+    cfg.write_text(shift(4), encoding="utf-8")
+    said: list[str] = []
+    result = api.analyze(cfg, progress=said.append)
+    ks = [int(m.group(1)) for line in said if (m := re.search(r"D_(\d+) \(at most 5\)", line))]
+    report = result.to_dict()
+    # the shift gains one dimension per step: dim D_k = k up to n = 4, one line per D_k computed
+    assert report["flat"] and report["test"]["dimensions"] == [1, 2, 3, 4]
+    assert ks == [1, 2, 3, 4]

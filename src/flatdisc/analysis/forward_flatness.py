@@ -113,7 +113,7 @@ class ForwardFlatness:
 FIBRE_ATTEMPTS = 6
 
 
-def _dimensions(system, ev, rng, seed, point, traj, log, bk, ev_float=None):
+def _dimensions(system, ev, rng, seed, point, traj, log, bk, ev_float=None, say=None):
     """dim D_1, dim D_2, … (stopping at n or where the sequence stalls) and dim S_{k−1};
     a base trajectory on which some fibre cannot be reached (Newton's method leaves the
     domain, or the fibre has no point near it) is replaced by another random one, up to
@@ -137,6 +137,10 @@ def _dimensions(system, ev, rng, seed, point, traj, log, bk, ev_float=None):
         previous = 0
         try:
             for k in range(1, n + 2):
+                if say is not None:  # one line per k: the fibres of the k-fold map are the slow part
+                    say(
+                        f"forward-flatness test ({bk.name}): D_{k} (at most {n + 1}), {fib.evaluations} map evaluations"
+                    )
                 D, s_dim = fib.distribution(k, traj[top][:n], top)
                 dims.append(D.shape[1])
                 sdims.append(s_dim)
@@ -184,7 +188,7 @@ def forward_flatness(
     """
     t0 = time.perf_counter()
     backend = FLOAT if precision is None else Backend(precision)
-    result = _run(system, seed, backend)
+    result = _run(system, seed, backend, progress)
     for digits in PRECISIONS if precision is None else ():
         if _log_of(result).clear_cut(backend):
             break
@@ -192,7 +196,7 @@ def forward_flatness(
             progress(f"forward-flatness test: ranks not clear-cut ({_log_of(result).margins()}); {digits} digits")
         previous = result
         backend = Backend(digits)
-        result = _run(system, seed, backend)
+        result = _run(system, seed, backend, progress)
         note = (
             f"{previous.ranks['arithmetic']} was not clear-cut ({_log_of(previous).margins()}); "
             f"decided with {digits}-digit arithmetic"
@@ -223,12 +227,14 @@ def _with_note(result: ForwardFlatness, note: str) -> ForwardFlatness:
     return ForwardFlatness(**{**result.__dict__, "notes": (*result.notes, note)})
 
 
-def _run(system: DiscreteSystem, seed: int, bk: Backend) -> ForwardFlatness:
+def _run(system: DiscreteSystem, seed: int, bk: Backend, say: Callable[[str], None] | None = None) -> ForwardFlatness:
     with bk.context():
-        return _run_in(system, seed, bk)
+        return _run_in(system, seed, bk, say)
 
 
-def _run_in(system: DiscreteSystem, seed: int, bk: Backend) -> ForwardFlatness:
+def _run_in(
+    system: DiscreteSystem, seed: int, bk: Backend, say: Callable[[str], None] | None = None
+) -> ForwardFlatness:
     n, m = system.n, system.m
     rng = random.Random(seed)
     values = sample_parameters(system.parameters, rng)
@@ -255,7 +261,7 @@ def _run_in(system: DiscreteSystem, seed: int, bk: Backend) -> ForwardFlatness:
     if rank_of(J, log, bk) < n:
         raise RefusalError(f"{system.name}: rank Df < n = {n} at the random point: f is not a submersion")
     ev_float = system.evaluator(values, FLOAT) if bk.dps is not None else None
-    dims, sdims, fib, point, attempts = _dimensions(system, ev, rng, seed, point, traj, log, bk, ev_float)
+    dims, sdims, fib, point, attempts = _dimensions(system, ev, rng, seed, point, traj, log, bk, ev_float, say)
     flat = dims[-1] == n
     deltas = [(0 if k == 0 else dims[k - 1]) + m for k in range(len(dims))]
     kernels = [d - s for d, s in zip(deltas, sdims, strict=True)]

@@ -24,8 +24,8 @@ The cost models behind the limits (N samples, K = horizon/h steps, S RK4 substep
 - symbolic verification (``check``, ``derive``, ``export``, and the first step of every
   command): grows like (n + r)^3.5: n + r ≤ :data:`MAX_STATES`.
 - the numerical difference-flatness test (``analyze``, the verdicts of ``compare``): the
-  fibres of the k-fold map in up to 80-digit arithmetic grow far faster:
-  n ≤ :data:`MAX_ANALYZE_STATES` for the discrete system tested.
+  fibres of the k-fold map in up to 80-digit arithmetic, whose map evaluations double with
+  each k (exponential in n): n ≤ :data:`MAX_ANALYZE_STATES` for the discrete system tested.
 - ``plan``: :data:`MAX_PLAN_STEPS` samples (the sparse direct solve), at most
   :data:`MAX_BOUNDED_DECISIONS` decisions of a bounded plan (dense SLSQP, O(d³)).
 """
