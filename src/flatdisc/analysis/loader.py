@@ -25,7 +25,7 @@ import sympy as sp
 
 from ..config.reader import Reader, declare_states_inputs, read_header, read_toml
 from ..errors import ConfigError
-from ..model.system import ContinuousSystem
+from ..model.system import ContinuousSystem, check_parameter_values
 from .discrete import DiscreteSystem
 
 
@@ -76,6 +76,8 @@ def discrete_from_dict(data: Mapping[str, Any], *, source: str = "config") -> Di
         raise ConfigError(
             f"{tab.where(sorted(unknown)[0])}: unknown key (allowed: states, inputs, map, operating_point, flat_output)"
         )
+    named = [(tab.where("map", i), e) for i, e in enumerate(f)]
+    check_parameter_values(named + [(tab.where("flat_output", i), e) for i, e in enumerate(candidate or ())], params)
     system = DiscreteSystem(x, u, f, params, name=name, scheme=None, operating_point=op)
     return DiscreteProblem(system, candidate, source)
 
