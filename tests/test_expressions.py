@@ -234,3 +234,12 @@ def test_with_parameter_values_substitutes_exactly_and_refuses_symbolic():
     assert ref == sp.Rational(1, 20) * sp.sin(t)
     with pytest.raises(ConfigError, match="m are symbolic"):
         with_parameter_values([("r", m * t)], {m: None})
+
+
+def test_api_symbols_refuse_the_names_a_config_refuses():
+    import flatdisc as fd
+
+    assert [s.name for s in fd.symbols(["x1", "gamma", "S"])] == ["x1", "gamma", "S"]
+    for name in ("E", "I", "lambda", "ｘ1", "sin"):
+        with pytest.raises(fd.ExpressionTypeError):
+            fd.symbols([name])

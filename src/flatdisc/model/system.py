@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 
 from ..errors import ConfigError, ExpressionTypeError
-from .expressions import as_expr
+from .expressions import as_expr, name_problem
 
 
 def require_unique_names(owner: str, symbols: Sequence[sp.Symbol]) -> None:
@@ -196,8 +196,14 @@ def _expr_tuple(values: object, what: str) -> tuple[sp.Expr, ...]:
 
 def symbols(names: Sequence[str], **assumptions: bool) -> tuple[sp.Symbol, ...]:
     """SymPy symbols for ``names`` (real unless told otherwise); ``names`` is a sequence of
-    identifiers (a single ``str`` is an :class:`ExpressionTypeError`: write ``["x1", "x2"]``)."""
+    identifiers (a single ``str`` is an :class:`ExpressionTypeError`: write ``["x1", "x2"]``),
+    the names a config may declare (:func:`~flatdisc.model.expressions.name_problem`: ASCII,
+    no keyword, no ``E``, ``I``, ``pi``, function name, …)."""
     if isinstance(names, str) or not all(isinstance(n, str) and n.isidentifier() for n in _items(names, "symbols")):
         raise ExpressionTypeError(f"symbols: expected a list of identifiers, got {names!r:.80}")
+    for n in names:
+        problem = name_problem(n)  # the names a config may declare: printouts parse back
+        if problem:
+            raise ExpressionTypeError(f"symbols: {problem}")
     assumptions.setdefault("real", True)
     return tuple(sp.Symbol(n, **assumptions) for n in names)
