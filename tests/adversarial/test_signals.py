@@ -172,6 +172,65 @@ def test_ctrl_c_while_writing_keeps_the_old_set(old_out, monkeypatch, k):
     _no_staging(old_out.parent)
 
 
+def test_a_failing_file_keeps_the_old_set(old_out, monkeypatch):
+    """A full disk on the second file (an OutputError) replaces nothing."""
+    import errno
+
+    from flatdisc.errors import OutputError
+
+    real, calls = io_files._write_synced, []
+
+    def full(path, data, mode):
+        calls.append(path)
+        if len(calls) == 2:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        real(path, data, mode)
+
+    monkeypatch.setattr(io_files, "_write_synced", full)
+    with pytest.raises(OutputError, match="No space left"):
+        write_files(old_out, NEW)
+    assert _content(old_out) == _encoded(OLD)
+    _extras_kept(old_out)
+    _no_staging(old_out.parent)
+
+
+COMMAND_FILES = {
+    "export": (["export", "--lang", "c"], ("flatdisc_model.h", "flatdisc_model.c")),
+    "plan": (["plan", str(bundled_example("seed")), "--no-track"], ("summary.json", "plan.csv", "plan.png")),
+    "sweep": (["sweep", "--samples", "2"], ("sweep.csv", "sweep.png", "sweep.json")),
+    "compare": (["compare"], ("compare.csv", "convergence.png", "tracking.png", "compare.json")),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", list(COMMAND_FILES))
+def test_every_command_writes_its_files_as_one_set(command, tmp_path, monkeypatch, capsys):
+    """Ctrl-C while the second output file is written: exit 130, one line, every previous
+    file of the command unchanged, nothing left behind."""
+    argv, names = COMMAND_FILES[command]
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in names:
+        (out / name).write_text(f"old {name}")
+    real, calls = io_files._write_synced, []
+
+    def interrupted(path, data, mode):
+        calls.append(path)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        real(path, data, mode)
+
+    monkeypatch.setattr(io_files, "_write_synced", interrupted)
+    code = main([*argv, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 130 and [line for line in err.splitlines() if line.startswith("flatdisc")] == [
+        "flatdisc: interrupted"
+    ]
+    assert len(calls) == 2 and {p.name for p in calls} <= set(names)
+    assert {p.name: p.read_text() for p in out.iterdir()} == {n: f"old {n}" for n in names}
+    _no_staging(tmp_path)
+
+
 def test_ctrl_c_during_the_swap_is_held_until_the_new_set_is_in_place(old_out, monkeypatch):
     real = io_files._exchange
 
