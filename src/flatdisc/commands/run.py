@@ -14,6 +14,7 @@ from .. import api
 from ..errors import TrackingError
 from ..examples_path import bundled_example
 from ..io.files import json_text
+from ..io.progress import StderrProgress
 from .options import output_folder
 
 
@@ -30,7 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     config = args.config if args.config is not None else bundled_example("seed")
     result = api.run(config, allow_unstable=args.allow_unstable)
-    result.write(args.out)
+    with StderrProgress("run") as say:  # a long result takes seconds to write (its figure, its CSV)
+        say("writing summary.json, trajectory.csv and figure.png")
+        result.write(args.out)
     summ, error = result.to_dict(), result.error
     if args.json:
         sys.stdout.write(json_text(summ))

@@ -11,6 +11,7 @@ from .. import api
 from ..examples_path import bundled_example
 from ..io.files import json_text
 from ..io.limits import MAX_SAMPLES, MAX_SUBSTEPS
+from ..io.progress import StderrProgress
 from ..studies.monte_carlo import DEFAULT_CHECK, DEFAULT_RADIUS, DEFAULT_SUBSTEPS
 from .options import integer, output_folder, real
 
@@ -70,7 +71,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     config = args.config if args.config is not None else bundled_example("seed")
     result = api.sweep(config, **{flag: getattr(args, flag) for flag in STUDY_FLAGS})
-    result.write(args.out)
+    with StderrProgress("sweep") as say:  # a long result takes seconds to write (its figure, its CSV)
+        say("writing sweep.csv, sweep.json and sweep.png")
+        result.write(args.out)
     summ = result.to_dict()
     if args.json:
         sys.stdout.write(json_text(summ))
