@@ -246,6 +246,30 @@ def test_ctrl_c_during_the_swap_is_held_until_the_new_set_is_in_place(old_out, m
     _no_staging(old_out.parent)
 
 
+def test_a_file_created_during_the_swap_is_kept(old_out, monkeypatch):
+    real = io_files._exchange
+
+    def creating(a, b):
+        (b / "late.txt").write_text("late")  # another process, after the links were made
+        return real(a, b)
+
+    monkeypatch.setattr(io_files, "_exchange", creating)
+    write_files(old_out, NEW)
+    assert _content(old_out) == _encoded(NEW) and (old_out / "late.txt").read_text() == "late"
+    _extras_kept(old_out)
+    _no_staging(old_out.parent)
+
+
+def test_a_large_folder_is_written_one_by_one(old_out, monkeypatch):
+    monkeypatch.setattr(io_files, "MAX_SWAPPED_ENTRIES", 2)
+    inode = old_out.stat().st_ino
+    write_files(old_out, NEW)
+    assert old_out.stat().st_ino == inode  # not swapped
+    assert _content(old_out) == _encoded(NEW)
+    _extras_kept(old_out)
+    _no_staging(old_out.parent)
+
+
 def test_write_into_a_new_folder_and_over_a_set(tmp_path):
     out = tmp_path / "deep" / "out"
     write_files(out, OLD)

@@ -14,16 +14,18 @@ The method is a *staging folder swapped into place*:
    other entries of the output folder (files of other commands, the user's files) are
    hard-linked into it (subfolders are moved in at the swap);
 2. when the output folder does not exist, the staging folder is renamed to it; when it
-   exists, the two are exchanged in one atomic ``renameat2(RENAME_EXCHANGE)`` (Linux), and
-   the old folder, now at the staging name, is deleted.
+   exists, the two are exchanged in one atomic ``renameat2(RENAME_EXCHANGE)`` (Linux),
+   entries created in the old folder meanwhile are moved over, and the old folder, now at
+   the staging name, is deleted.
 
 So after a SIGINT or a SIGKILL at any moment the output folder holds the complete previous
 set or the complete new one. Ctrl-C (SIGINT) during the writing deletes the staging folder
 (nothing is left behind) and is re-raised; during the swap itself it is held back until
 the swap is done. A staging folder left by a killed process (SIGKILL) is deleted by the
 next write into the same folder (only if it holds no subfolder). Where the swap is not
-possible (not Linux, the output folder is the current folder or holds it, its parent is not
-writable, a file system without hard links or without ``RENAME_EXCHANGE``) the files are
+possible (not Linux, the output folder is the current folder or holds it, is owned by
+another user, is a mount point or holds more than :data:`MAX_SWAPPED_ENTRIES` entries, its
+parent is not writable, a file system without hard links or ``RENAME_EXCHANGE``) the files are
 renamed into place one by one from a staging folder inside the output folder: each file is
 still atomic, the set is not.
 
@@ -213,13 +215,34 @@ def _remove_stale_stages(parent: Path, name: str) -> None:
                 shutil.rmtree(entry.path)
 
 
+#: a folder with more entries is not swapped (the hard links would cost more than the set's consistency is worth)
+MAX_SWAPPED_ENTRIES = 1000
+
+
 def _swap_possible(out: Path) -> bool:
-    """Whether the output folder may be swapped (not the current folder nor above it)."""
+    """Whether the output folder may be swapped: not the current folder nor above it,
+    owned by this user (a swap would change the owner), not a mount point, at most
+    :data:`MAX_SWAPPED_ENTRIES` entries (a home folder used as ``--out`` is written one
+    file at a time instead)."""
     try:
         cwd = Path.cwd().resolve()
     except OSError:
         return False
-    return not (cwd == out or out in cwd.parents)
+    if cwd == out or out in cwd.parents:
+        return False
+    try:
+        st = os.stat(out)
+    except FileNotFoundError:
+        return True
+    except OSError:
+        return False
+    try:
+        if st.st_uid != os.geteuid() or st.st_dev != os.stat(out.parent).st_dev:
+            return False
+        with os.scandir(out) as entries:
+            return sum(1 for _ in zip(entries, range(MAX_SWAPPED_ENTRIES + 1))) <= MAX_SWAPPED_ENTRIES
+    except (OSError, AttributeError):
+        return False
 
 
 def write_files(out_dir: Path, files: Mapping[str, str | bytes]) -> list[Path]:
@@ -306,6 +329,11 @@ def _write_swapped(stage: Path, out: Path, given: Path, data: Mapping[str, bytes
                 for name in moved:
                     os.rename(stage / name, out / name)
                 raise
+            # entries another process created in the old folder since the links were made
+            for entry in os.scandir(stage):
+                if entry.name not in data and not os.path.lexists(out / entry.name):
+                    with contextlib.suppress(OSError):
+                        os.rename(entry.path, out / entry.name)
         _fsync_dir(out.parent)
     return [given / name for name in data]
 
