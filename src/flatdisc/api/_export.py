@@ -14,6 +14,7 @@ from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
 from ..errors import ConfigError
 from ..export.c import C_FILES, c_sources
 from ..io.files import write_files
+from ..io.progress import StderrProgress
 from ..maps.names import scheme_name
 from ..scheme.lifted import DiscreteModel, discretize
 from ._common import Config, as_problem, head
@@ -77,12 +78,12 @@ class ExportResult:
 
 
 def build(
-    problem: Problem, *, inverse: str = "auto", allow_unstable: bool = False
+    problem: Problem, *, inverse: str = "auto", allow_unstable: bool = False, progress=None
 ) -> tuple[DiscreteModel, np.ndarray | None]:
     """(model, K or None) for a problem: verify, discretize on the branch through the
     operating point (or the initial state), and the gain when a [controller] is given
     (refused with an UnstableGainError when A_h + B_h K is not Schur stable)."""
-    vc = verify(problem.system, problem.certificate)
+    vc = verify(problem.system, problem.certificate, progress=progress)
     point = problem.system.operating_point
     if point is None and problem.simulation is not None:
         point = tuple(problem.simulation.initial_state) + tuple(problem.simulation.initial_compensator)
@@ -98,16 +99,24 @@ def build(
 
 
 def export_code(
-    config: Config | None = None, *, lang: str = "c", inverse: str = "auto", allow_unstable: bool = False
+    config: Config | None = None,
+    *,
+    lang: str = "c",
+    inverse: str = "auto",
+    allow_unstable: bool = False,
+    progress: bool = True,
 ) -> ExportResult:
     """Generate C99 code of the discrete model of ``config`` (a path, a :class:`Problem`,
     None: the bundled seed example). ``inverse``: "auto" (closed-form Φ⁻¹ where SymPy
-    finds one, else Newton), "closed-form" or "newton"."""
+    finds one, else Newton), "closed-form" or "newton". ``progress``: stage lines on stderr
+    once it has taken 2 s (a large model takes seconds to verify and to generate)."""
     if lang not in LANGUAGES:
         raise ConfigError(f"lang must be one of {', '.join(LANGUAGES)}, got {lang!r}")
     if inverse not in INVERSES:
         raise ConfigError(f"inverse must be one of {', '.join(INVERSES)}, got {inverse!r}")
     problem = as_problem(config, default_seed=True)
-    model, K = build(problem, inverse=inverse, allow_unstable=allow_unstable)
-    files = c_sources(model, K=K, title=problem.name)
+    with StderrProgress("export", delay=2.0 if progress else float("inf")) as say:
+        model, K = build(problem, inverse=inverse, allow_unstable=allow_unstable, progress=say)
+        say("generating the C99 sources")
+        files = c_sources(model, K=K, title=problem.name)
     return ExportResult(problem, model, K, {name: files[name] for name in C_FILES}, lang)
