@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import mpmath
 import sympy as sp
 
-from ..model.expressions import as_expr
+from ..model.expressions import as_expr, expansion_terms
 from .algebraize import Algebraizer
 from .rational_points import RANGE, degree_bound, eval_exact, variety_point
 
@@ -143,11 +143,14 @@ def _witness(expr: sp.Expr, seed: int) -> tuple[dict | None, object]:
     return best[1], best[2]
 
 
+FACTOR_TERMS = 60  # factor a residual for a message only when its expansion has at most this many terms
+
+
 def _display(expr: sp.Expr) -> sp.Expr:
     """A readable form of a non-zero residual, without spending long on it: factored
     when it is a small rational function (factoring around exp, powers with rational
     exponents etc. can take SymPy minutes), else as it is."""
-    if sp.count_ops(expr) < 150 and _plain_rational(expr):
+    if sp.count_ops(expr) < 150 and _plain_rational(expr) and expansion_terms(expr, cap=FACTOR_TERMS) <= FACTOR_TERMS:
         try:
             return sp.factor(expr)
         except (sp.PolynomialError, TypeError, ValueError):
@@ -159,7 +162,7 @@ def readable(e: sp.Expr) -> str:
     """A short readable form of an expression for an error message: the cancelled,
     factored rational function when it is small and plainly rational, else as it is."""
     try:
-        if sp.count_ops(e) < 150 and _plain_rational(e):
+        if sp.count_ops(e) < 150 and _plain_rational(e) and expansion_terms(e, cap=FACTOR_TERMS) <= FACTOR_TERMS:
             return sp.sstr(sp.factor(sp.cancel(sp.together(e))))
     except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
         pass
