@@ -143,6 +143,8 @@ CASES = [
     # under the limit (924 terms): the failing certificate's message is not factored, so it answers
     Case("parse-expansion-under-the-limit", ["check", "{config}"], 3, r"FlatnessError: certificate fails",
          replace=_dyn("(x1 + x2 + x3 + x4 + u1 + u2 + 1)**6"), timeout=60),
+    Case("parse-high-trig-degree-answers", ["check", "{config}"], 3, r"FlatnessError: certificate fails",
+         replace=_dyn("sin(x1)**64*cos(x2)**64"), timeout=60),
     Case("parse-4000-digit-coefficient", ["check", "{config}"], 2, r"4000 digits .*exceeds the limit of 100 digits",
          replace=_dyn("7" * 4000 + "*x1"), timeout=60),
     Case("parse-folded-coefficient", ["check", "{config}"], 2, r"digits exceeds the limit of 100 digits",

@@ -144,13 +144,24 @@ def _witness(expr: sp.Expr, seed: int) -> tuple[dict | None, object]:
 
 
 FACTOR_TERMS = 60  # factor a residual for a message only when its expansion has at most this many terms
+FACTOR_DEGREE = 12  # … and no integer power above this (sin(x1)**64*cos(x2)**64 took minutes)
+
+
+def _small_for_factor(e: sp.Expr) -> bool:
+    """Whether factoring ``e`` for a message is cheap: few operations, plainly rational,
+    at most FACTOR_TERMS terms expanded and no integer exponent above FACTOR_DEGREE."""
+    if sp.count_ops(e) >= 150 or not _plain_rational(e):
+        return False
+    if any(p.exp.is_Integer and abs(p.exp) > FACTOR_DEGREE for p in e.atoms(sp.Pow)):
+        return False
+    return expansion_terms(e, cap=FACTOR_TERMS) <= FACTOR_TERMS
 
 
 def _display(expr: sp.Expr) -> sp.Expr:
     """A readable form of a non-zero residual, without spending long on it: factored
     when it is a small rational function (factoring around exp, powers with rational
     exponents etc. can take SymPy minutes), else as it is."""
-    if sp.count_ops(expr) < 150 and _plain_rational(expr) and expansion_terms(expr, cap=FACTOR_TERMS) <= FACTOR_TERMS:
+    if _small_for_factor(expr):
         try:
             return sp.factor(expr)
         except (sp.PolynomialError, TypeError, ValueError):
@@ -162,7 +173,7 @@ def readable(e: sp.Expr) -> str:
     """A short readable form of an expression for an error message: the cancelled,
     factored rational function when it is small and plainly rational, else as it is."""
     try:
-        if sp.count_ops(e) < 150 and _plain_rational(e) and expansion_terms(e, cap=FACTOR_TERMS) <= FACTOR_TERMS:
+        if _small_for_factor(e):
             return sp.sstr(sp.factor(sp.cancel(sp.together(e))))
     except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
         pass
