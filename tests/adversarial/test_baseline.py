@@ -8,6 +8,13 @@ from .corpus import Case, check
 
 CASES = [
     Case("version-subprocess", ["--version"], 0, timeout=60),
+    Case("cli-integer-as-float", ["sweep", "{config}", "--samples", "1e1", "--out", "{out}"], 0, outputs=True),
+    Case(
+        "cli-integer-not-integral",
+        ["sweep", "{config}", "--samples", "1.5", "--out", "{out}"],
+        2,
+        "expected an integer",
+    ),
     Case(
         "typo-section",
         ["run", "{config}", "--out", "{out}"],

@@ -12,7 +12,7 @@ from ..examples_path import bundled_example
 from ..io.files import json_text
 from ..io.limits import MAX_COMPARE_LEVELS
 from .analyze import process_seconds
-from .options import integer, output_folder
+from .options import integer, output_folder, written
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,5 +43,6 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write(result.markdown())
     else:
         sys.stdout.write(result.markdown())
-        print(f"wrote {args.out}/compare.json, compare.csv, convergence.png, tracking.png ({result.seconds:.1f} s)")
+        names = ("compare.json", "compare.csv", "convergence.png", "tracking.png")
+        print(f"wrote {written(Path(args.out), *names)} ({result.seconds:.1f} s)")
     return 0

@@ -26,7 +26,9 @@ def integer(minimum: int | None = None, maximum: int | None = None) -> Callable[
         try:
             value = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+            value = _integral(text)
+            if value is None:
+                raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
         if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
             raise argparse.ArgumentTypeError(f"must be an integer {_range(minimum, maximum)}, got {value}")
         return value
@@ -104,3 +106,20 @@ def _range(minimum: int | None, maximum: int | None) -> str:
     if minimum is not None and maximum is not None:
         return f"from {minimum} to {maximum}"
     return f"≥ {minimum}" if minimum is not None else f"≤ {maximum}"
+
+
+def _integral(text: str) -> int | None:
+    """An integer written as a float (``1e5``, ``2.0e3``) when it is one exactly, else None."""
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    if not math.isfinite(value) or value != int(value) or abs(value) > 2**53:
+        return None
+    return int(value)
+
+
+def written(out: Path, *names: str) -> str:
+    """The files of ``names`` that exist in ``out`` after a write (a figure that could not be
+    drawn is not listed), as one comma-separated list of paths."""
+    return ", ".join(str(out / n) for n in names if (out / n).exists())

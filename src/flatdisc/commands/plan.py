@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from ..io.files import json_text
-from .options import output_folder
+from .options import output_folder, written
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -70,6 +70,5 @@ def format_plan(d: dict, out: Path, *, figure: bool = True) -> str:
             f"  tracking the plan: {tr['verdict']}, flat-output error max {_vec(tr['tracking_error_max'])}, "
             f"final {_vec(tr['tracking_error_final'])}"
         )
-    files = [out / "summary.json", out / "plan.csv"] + ([out / "plan.png"] if figure else [])
-    lines.append("  wrote " + ", ".join(str(f) for f in files))
+    lines.append("  wrote " + written(out, "summary.json", "plan.csv", *(["plan.png"] if figure else [])))
     return "\n".join(lines)

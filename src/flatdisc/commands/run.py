@@ -15,7 +15,7 @@ from ..errors import TrackingError
 from ..examples_path import bundled_example
 from ..io.files import json_text
 from ..io.progress import StderrProgress
-from .options import output_folder
+from .options import output_folder, written
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,6 +64,6 @@ def format_run(summ: dict, out: Path) -> str:
             f"  model error max: {summ['model_error_max_abs']:.3e} (relative {summ['relative_error_max']:.3e})",
             f"  final tracking error |φ(x(T), y[N]) − φ*(T)|: {track}",
             f"  verdict: {summ['verdict']}: {summ['verdict_reason']}",
-            f"  wrote {out / 'summary.json'}, {out / 'trajectory.csv'}, {out / 'figure.png'}",
+            "  wrote " + written(out, "summary.json", "trajectory.csv", "figure.png"),
         ]
     )

@@ -13,7 +13,7 @@ from ..io.files import json_text
 from ..io.limits import MAX_SAMPLES, MAX_SUBSTEPS
 from ..io.progress import StderrProgress
 from ..studies.monte_carlo import DEFAULT_CHECK, DEFAULT_RADIUS, DEFAULT_SUBSTEPS
-from .options import integer, output_folder, real
+from .options import integer, output_folder, real, written
 
 # the flags passed on to api.sweep unchanged (each flag's dest is its keyword)
 STUDY_FLAGS = ("samples", "initial_states", "seed", "radius", "integrator", "substeps", "check", "allow_unstable")
@@ -105,5 +105,5 @@ def format_sweep(summ: dict, out: Path) -> str:
         lines.append(f"  … and {len(exits) - 5} more (see sweep.csv)")
     t = summ["timings_seconds"]
     lines.append(f"  time: build {t['verify_and_build']:.2f} s, closed loops {t['simulate']:.2f} s")
-    lines.append(f"  wrote {out / 'sweep.json'}, {out / 'sweep.csv'}, {out / 'sweep.png'}")
+    lines.append("  wrote " + written(out, "sweep.json", "sweep.csv", "sweep.png"))
     return "\n".join(lines)
