@@ -190,6 +190,8 @@ def test_printed_text_parses_back_to_the_same_expression(e):
     from flatdisc.io.toml_writer import toml_value
 
     assume(not e.has(sp.zoo, sp.nan, sp.oo, sp.I) and e.free_symbols)
+    # a negative constant under a fractional power is split off by SymPy as (-3)**(1/3): not real
+    assume(not any(n.is_number and n.is_extended_real is False for n in sp.preorder_traversal(e)))
     text = sp.sstr(e)
     parsed = parse_expression(text, SYMS)
     assert parse_expression(sp.sstr(parsed), SYMS) == parsed, text
