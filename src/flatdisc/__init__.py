@@ -4,26 +4,11 @@ Data flow: model → certificate (verified) → linear scheme (A_h, B_h) → lif
 F_h → flat tracking controller → closed-loop simulation → results.
 """
 
-from .api import (
-    AnalyzeResult,
-    CheckResult,
-    CompareResult,
-    DeriveResult,
-    ExportResult,
-    PlanResult,
-    RunResult,
-    SweepResult,
-    analyze,
-    check,
-    compare,
-    derive,
-    export_code,
-    plan,
-    run,
-    sweep,
-)
-from .certificate.verify import VerifiedCertificate, verify
-from .config import Problem, load
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from .errors import (
     ChartError,
     ConfigError,
@@ -41,14 +26,118 @@ from .errors import (
     TrackingError,
     UnstableGainError,
 )
-from .maps import Alpha, Custom, DiscretizationMap, Exact
-from .model.system import Certificate, ContinuousSystem, symbols
-from .planning import Bound, Plan, PlanSpec
-from .scheme.base import Scheme
-from .scheme.baselines import EulerScheme, RK4Scheme
-from .scheme.coordinates import Coordinates
-from .scheme.lifted import DiscreteModel, LiftedScheme, discretize
-from .scheme.linear_scheme import LinearScheme, discretize_linear
+
+if TYPE_CHECKING:  # for type checkers and IDEs; at run time these names load on first use
+    from .api import (
+        AnalyzeResult,
+        CheckResult,
+        CompareResult,
+        DeriveResult,
+        ExportResult,
+        PlanResult,
+        RunResult,
+        SweepResult,
+        analyze,
+        check,
+        compare,
+        derive,
+        export_code,
+        plan,
+        run,
+        sweep,
+    )
+    from .certificate.verify import VerifiedCertificate, verify
+    from .config import Problem, load
+    from .maps import Alpha, Custom, DiscretizationMap, Exact
+    from .model.system import Certificate, ContinuousSystem, symbols
+    from .planning import Bound, Plan, PlanSpec
+    from .scheme.base import Scheme
+    from .scheme.baselines import EulerScheme, RK4Scheme
+    from .scheme.coordinates import Coordinates
+    from .scheme.lifted import DiscreteModel, LiftedScheme, discretize
+    from .scheme.linear_scheme import LinearScheme, discretize_linear
+
+_LAZY: dict[str, str] = {
+    **dict.fromkeys(
+        (
+            "AnalyzeResult",
+            "CheckResult",
+            "CompareResult",
+            "DeriveResult",
+            "ExportResult",
+            "PlanResult",
+            "RunResult",
+            "SweepResult",
+            "analyze",
+            "check",
+            "compare",
+            "derive",
+            "export_code",
+            "plan",
+            "run",
+            "sweep",
+        ),
+        ".api",
+    ),
+    "VerifiedCertificate": ".certificate.verify",
+    "verify": ".certificate.verify",
+    "Problem": ".config",
+    "load": ".config",
+    **dict.fromkeys(("Alpha", "Custom", "DiscretizationMap", "Exact"), ".maps"),
+    **dict.fromkeys(("Certificate", "ContinuousSystem", "symbols"), ".model.system"),
+    **dict.fromkeys(("Bound", "Plan", "PlanSpec"), ".planning"),
+    "Scheme": ".scheme.base",
+    "EulerScheme": ".scheme.baselines",
+    "RK4Scheme": ".scheme.baselines",
+    "Coordinates": ".scheme.coordinates",
+    **dict.fromkeys(("DiscreteModel", "LiftedScheme", "discretize"), ".scheme.lifted"),
+    "LinearScheme": ".scheme.linear_scheme",
+    "discretize_linear": ".scheme.linear_scheme",
+}
+"""Public name → the module that defines it. Importing :mod:`flatdisc` loads only its
+errors (SymPy, SciPy, NumPy, matplotlib and python-control cost seconds); a name of this
+table is imported on first access by :func:`__getattr__` (PEP 562) and then cached."""
+
+_SUBPACKAGES = frozenset(
+    (
+        "analysis",
+        "api",
+        "certificate",
+        "chart_exit",
+        "cli",
+        "commands",
+        "config",
+        "control",
+        "examples_path",
+        "export",
+        "figures",
+        "io",
+        "maps",
+        "model",
+        "planning",
+        "scheme",
+        "simulation",
+        "studies",
+    )
+)
+
+
+def __getattr__(name: str) -> Any:
+    """The public name ``name`` (or subpackage), imported on first access."""
+    module = _LAZY.get(name)
+    if module is not None:
+        value = getattr(importlib.import_module(module, __name__), name)
+    elif name in _SUBPACKAGES:
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __version__ = "0.1.0"
 

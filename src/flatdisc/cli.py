@@ -144,6 +144,11 @@ def _main(argv: Sequence[str] | None) -> int:
     debug = "--debug" in argv
     if debug:
         argv.remove("--debug")
+    if argv[:1] == ["--version"]:
+        # what argparse's version action prints, without building the parser: the
+        # subcommands' modules load SymPy and SciPy (a second), the version needs nothing
+        print(f"flatdisc {__version__}")
+        return 0
     try:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help

@@ -20,14 +20,56 @@ function             result                  command
 ===================  ======================  ===========================================
 """
 
-from ._analyze import AnalyzeResult, analyze
-from ._check import CheckResult, check
-from ._compare import CompareResult, compare
-from ._derive import DeriveResult, derive
-from ._export import ExportResult, export_code
-from ._plan import PlanResult, plan
-from ._run import RunResult, run
-from ._sweep import SweepResult, sweep
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # for type checkers and IDEs; at run time each name loads on first use
+    from ._analyze import AnalyzeResult, analyze
+    from ._check import CheckResult, check
+    from ._compare import CompareResult, compare
+    from ._derive import DeriveResult, derive
+    from ._export import ExportResult, export_code
+    from ._plan import PlanResult, plan
+    from ._run import RunResult, run
+    from ._sweep import SweepResult, sweep
+
+_LAZY: dict[str, str] = {
+    "AnalyzeResult": "._analyze",
+    "analyze": "._analyze",
+    "CheckResult": "._check",
+    "check": "._check",
+    "CompareResult": "._compare",
+    "compare": "._compare",
+    "DeriveResult": "._derive",
+    "derive": "._derive",
+    "ExportResult": "._export",
+    "export_code": "._export",
+    "PlanResult": "._plan",
+    "plan": "._plan",
+    "RunResult": "._run",
+    "run": "._run",
+    "SweepResult": "._sweep",
+    "sweep": "._sweep",
+}
+"""Public name → its module: a command imports only what it runs (``flatdisc check`` does
+not load the figures, python-control or the sweep), by :func:`__getattr__` (PEP 562)."""
+
+
+def __getattr__(name: str) -> Any:
+    """The function or result class ``name``, imported from its module on first access."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "AnalyzeResult",

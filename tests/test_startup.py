@@ -1,0 +1,75 @@
+"""Start-up: ``import flatdisc`` and ``flatdisc --version`` load none of the heavy
+dependencies (SymPy, SciPy, NumPy, matplotlib, python-control); the public names still
+resolve (lazily, PEP 562) to the objects of the modules that define them. Each check runs
+in a fresh interpreter, since this test process has long imported everything."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import subprocess
+import sys
+
+import pytest
+
+import flatdisc
+import flatdisc.api
+
+HEAVY = ("sympy", "scipy", "numpy", "matplotlib", "control")
+
+
+def _loaded(code: str) -> list[str]:
+    """The heavy modules in sys.modules after running ``code`` in a fresh interpreter."""
+    probe = f"{code}\nimport json, sys\nprint(json.dumps([m for m in {HEAVY!r} if m in sys.modules]))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_import_flatdisc_loads_no_heavy_dependency():
+    assert _loaded("import flatdisc") == []
+
+
+def test_version_loads_no_heavy_dependency_and_prints_the_version():
+    code = (
+        "import contextlib, io\nfrom flatdisc.cli import main\nbuf = io.StringIO()\n"
+        "with contextlib.redirect_stdout(buf):\n    assert main(['--version']) == 0\n"
+        "import flatdisc\nassert buf.getvalue() == f'flatdisc {flatdisc.__version__}\\n', buf.getvalue()"
+    )
+    assert _loaded(code) == []
+
+
+def test_version_of_the_console_script():
+    out = subprocess.run(
+        [sys.executable, "-m", "flatdisc_console", "--version"], capture_output=True, text=True, timeout=60
+    )
+    assert (out.returncode, out.stdout, out.stderr) == (0, f"flatdisc {flatdisc.__version__}\n", "")
+
+
+def test_api_package_loads_nothing_heavy():
+    assert _loaded("import flatdisc.api, flatdisc.cli") == []
+
+
+def test_a_check_loads_neither_matplotlib_nor_control():
+    code = "import flatdisc\nflatdisc.check(flatdisc.cli.bundled_example('seed'))"
+    assert not {"matplotlib", "control"} & set(_loaded(code))
+
+
+@pytest.mark.parametrize("module", [flatdisc, flatdisc.api])
+def test_every_public_name_resolves_and_is_listed(module):
+    assert set(module.__all__) <= set(dir(module))
+    for name in module.__all__:
+        value = getattr(module, name)
+        home = getattr(value, "__module__", None)
+        if home is not None:  # the object of its defining module, not a copy
+            assert getattr(importlib.import_module(home), value.__name__) is value
+
+
+def test_from_imports_and_unknown_names():
+    from flatdisc import Alpha, RunResult, run, verify  # noqa: F401
+
+    assert run is flatdisc.api.run and RunResult is flatdisc.api.RunResult
+    with pytest.raises(AttributeError):
+        flatdisc.no_such_name  # noqa: B018
+    with pytest.raises(AttributeError):
+        flatdisc.api.no_such_name  # noqa: B018
