@@ -24,6 +24,9 @@ import mpmath
 import numpy as np
 import sympy as sp
 from sympy.matrices.exceptions import NonInvertibleMatrixError
+from sympy.polys.domains import QQ
+from sympy.polys.matrices import DomainMatrix
+from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError
 
 from ..errors import ConfigError, FlatnessError
 from ..model.display import shown
@@ -247,9 +250,8 @@ class _Fitter:
                 J0 = J_alg.xreplace(point)
                 if D0.has(sp.zoo, sp.nan) or J0.has(sp.zoo, sp.nan):
                     raise ZeroDivisionError
-                sol = D0.T.LUsolve(J0.T).T
-                return point, sol.applyfunc(lambda c: sp.cancel(sp.together(c)))
-            except (ValueError, ZeroDivisionError, NonInvertibleMatrixError):
+                return point, _solve_transposed(D0, J0)
+            except (ValueError, ZeroDivisionError, NonInvertibleMatrixError, DMNonInvertibleMatrixError):
                 keep = {k: val for k, val in point.items() if k in set(self.params)}
                 point = {**self._point(exprs), **keep}
         raise FlatnessError("DΦ is singular at every random point tried: Φ is not a chart")
@@ -287,6 +289,23 @@ class _Fitter:
                 row = [_recover(x) for x in a1]
                 out.append(None if any(c is None for c in row) else row)
         return out
+
+
+def _solve_transposed(D0: sp.Matrix, J0: sp.Matrix) -> sp.Matrix:
+    """X = J0·D0⁻¹ (X·D0 = J0), each entry cancelled; D0 singular raises.
+
+    Where every entry is rational (the usual case: the states at a rational point of the
+    variety, the parameters at rational values) the system is solved over ℚ with
+    :class:`DomainMatrix` (fraction-free arithmetic on Python rationals, O(n³) integer
+    operations instead of O(n³) SymPy expression operations); the solution of a regular
+    linear system is unique, so it is the same matrix as SymPy's ``LUsolve`` gives. Other
+    entries (constants such as √2, parameters kept as symbols) use ``LUsolve``."""
+    if all(c.is_Rational for c in D0) and all(c.is_Rational for c in J0):
+        Dd = DomainMatrix.from_Matrix(D0.T).convert_to(QQ)
+        Jd = DomainMatrix.from_Matrix(J0.T).convert_to(QQ)
+        return Dd.lu_solve(Jd).to_Matrix().T
+    sol = D0.T.LUsolve(J0.T).T
+    return sol.applyfunc(lambda c: sp.cancel(sp.together(c)))
 
 
 def _close(x, y) -> bool:

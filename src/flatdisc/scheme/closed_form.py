@@ -101,23 +101,101 @@ def _coeffs(eq: sp.Expr, var: sp.Symbol) -> list[sp.Expr]:
 
 
 def _candidates(eqs: list[sp.Expr], unknowns: list[sp.Symbol]):
-    """(equation index, unknown, degree) in order of preference."""
+    """(equation index, unknown, degree) in order of preference (the order
+    :func:`solve_closed_form` picks from: single-unknown equations by degree, then the
+    equations linear in an unknown by the size of its coefficient; ties by equation,
+    then unknown, in their original order)."""
     single = []
     linear = []
     for i, eq in enumerate(eqs):
-        present = [u for u in unknowns if eq.has(u)]
-        for u in present:
-            d = _degree(eq, u)
-            if d is None or d == 0:
-                continue
-            lead = _coeffs(eq, u)[0]
-            if len(present) == 1 and d <= 2:
-                single.append((i, u, d))
-            elif d == 1 and not lead.has(u):
-                linear.append((i, u, d, sp.count_ops(lead)))
+        s, lin = _equation_candidates(eq, unknowns)
+        single.extend((i, u, d) for d, _, u in s)
+        linear.extend((i, u, 1, ops) for ops, _, u in lin)
     single.sort(key=lambda c: c[2])
     linear.sort(key=lambda c: c[3])
     return single + [c[:3] for c in linear]
+
+
+def _equation_candidates(eq: sp.Expr, unknowns: list[sp.Symbol]):
+    """The candidates of one equation: ``single`` [(degree, position, unknown)] when it
+    has one unknown, of degree 1 or 2, and ``linear`` [(count_ops of the coefficient,
+    position, unknown)] for each unknown it is linear in with a coefficient free of it;
+    ``position`` is the unknown's index in ``unknowns`` (the tie-break)."""
+    free = eq.free_symbols
+    present = [(k, u) for k, u in enumerate(unknowns) if u in free]
+    single: list[tuple[int, int, sp.Symbol]] = []
+    linear: list[tuple[int, int, sp.Symbol]] = []
+    for k, u in present:
+        d = _degree(eq, u)
+        if d is None or d == 0:
+            continue
+        lead = _coeffs(eq, u)[0]
+        if len(present) == 1 and d <= 2:
+            single.append((d, k, u))
+        elif d == 1 and not lead.has(u):
+            linear.append((sp.count_ops(lead), k, u))
+    return single, linear
+
+
+class _Equations:
+    """The remaining equations, each with its candidates cached until it changes.
+
+    Solving for one unknown changes only the equations that contain it (the others keep
+    their candidates: the unknown was not among them), so an iteration costs the
+    substitution into, and the degrees of, those equations alone.
+    """
+
+    def __init__(self, eqs: list[sp.Expr], unknowns: list[sp.Symbol]) -> None:
+        self.order = {u: k for k, u in enumerate(unknowns)}  # original positions: same ties
+        self.eqs: dict[int, sp.Expr] = dict(enumerate(eqs))
+        self.cands: dict[int, tuple[list, list]] = {}
+        self.unknowns = list(unknowns)
+        for i, eq in self.eqs.items():
+            self._refresh(i, eq)
+
+    def _refresh(self, i: int, eq: sp.Expr) -> None:
+        single, linear = _equation_candidates(eq, self.unknowns)
+        # positions in the current unknowns are monotone in the original positions
+        self.cands[i] = (
+            [(d, self.order[u], u) for d, _, u in single],
+            [(ops, self.order[u], u) for ops, _, u in linear],
+        )
+
+    def best(self) -> tuple[int, sp.Symbol, int] | None:
+        """The first candidate of :func:`_candidates`: the single-unknown equation of least
+        degree, else the linear one of least coefficient size (ties: equation, unknown)."""
+        single = [(d, i, k, u) for i, (s, _) in self.cands.items() for d, k, u in s]
+        if single:
+            d, i, _, u = min(single, key=lambda c: c[:3])
+            return i, u, d
+        linear = [(ops, i, k, u) for i, (_, lin) in self.cands.items() for ops, k, u in lin]
+        if linear:
+            _, i, _, u = min(linear, key=lambda c: c[:3])
+            return i, u, 1
+        return None
+
+    def solved(self, i: int, var: sp.Symbol) -> None:
+        """Drop equation i and the unknown ``var`` it was solved for."""
+        del self.eqs[i], self.cands[i]
+        self.unknowns.remove(var)
+
+    def containing(self, var: sp.Symbol) -> list[int]:
+        return [i for i, eq in self.eqs.items() if var in eq.free_symbols]
+
+    def substitute(self, var: sp.Symbol, value: sp.Expr) -> None:
+        """var := value in the equations that contain var (numerators of the results)."""
+        for i in self.containing(var):
+            eq = sp.numer(sp.together(self.eqs[i].subs(var, value)))
+            self.eqs[i] = eq
+            self._refresh(i, eq)
+
+
+def _restricted(expr: sp.Expr, values: dict[sp.Symbol, sp.Expr]) -> dict[sp.Symbol, sp.Expr]:
+    """The entries of ``values`` whose keys occur in ``expr``, in the same order (a
+    substitution of the others would leave it unchanged, and SymPy orders a dict's
+    substitutions by their keys alone, so the result is the same)."""
+    free = expr.free_symbols
+    return {k: val for k, val in values.items() if k in free}
 
 
 def solve_closed_form(
@@ -144,14 +222,14 @@ def solve_closed_form(
     guards: list[Guard] = [
         Guard(sp.denom(sp.together(p)), "nonzero") for p in phi if not sp.denom(sp.together(p)).is_number
     ]
-    unknowns = list(xi)
+    system = _Equations(eqs, xi)
     steps: list[tuple[sp.Symbol, list[_Root]]] = []  # var, its branches
-    while unknowns:
-        cands = _candidates(eqs, unknowns)
-        if not cands:
+    while system.unknowns:
+        pick = system.best()
+        if pick is None:
             return None
-        i, var, degree = cands[0]
-        coeffs = _coeffs(eqs[i], var)
+        i, var, degree = pick
+        coeffs = _coeffs(system.eqs[i], var)
         if degree == 1:
             c1, c0 = coeffs
             if not c1.is_number:
@@ -168,13 +246,12 @@ def solve_closed_form(
             # the branch ε = −s0 first: (−b − s0√Δ)/(2a), then 2c/(−b − s0√Δ)
             roots = [quadratic_root(a, b, c, -s0, s0), quadratic_root(a, b, c, s0, s0)]
         steps.append((var, roots))
-        unknowns.remove(var)
-        del eqs[i]
-        if len(roots) > 1 and any(e.has(var) for e in eqs):
+        system.solved(i, var)
+        if len(roots) > 1 and system.containing(var):
             # a branch choice that later equations depend on: leave it to Newton
             return None
-        eqs = [sp.numer(sp.together(e.subs(var, roots[0].symbolic))) for e in eqs]
-    if sum(1 for e in eqs if sp.simplify(e) != 0):
+        system.substitute(var, roots[0].symbolic)
+    if sum(1 for e in system.eqs.values() if sp.simplify(e) != 0):
         return None
     # back-substitute: each step's roots may mention unknowns solved later
     choices = [range(len(r)) for _, r in steps]
@@ -185,15 +262,16 @@ def solve_closed_form(
         num: dict[sp.Symbol, sp.Expr] = {}
         branch_guards: list[Guard] = []
         for (var, roots), pick in reversed(list(zip(steps, combo, strict=True))):
-            sol[var] = roots[pick].symbolic.subs(sol)
-            num[var] = roots[pick].numeric.subs(num)
+            sym_root, num_root = roots[pick].symbolic, roots[pick].numeric
+            sol[var] = sym_root.subs(_restricted(sym_root, sol))
+            num[var] = num_root.subs(_restricted(num_root, num))
             branch_guards.extend(roots[pick].guards)
         if point_xi is None:
             if len(combos) == 1:
                 best, best_num, best_guards = sol, num, branch_guards
             break
         try:
-            values = [complex(sol[x].subs(point_z)) for x in xi]
+            values = [complex(sol[x].subs(_restricted(sol[x], point_z))) for x in xi]
         except (TypeError, ZeroDivisionError):
             continue
         err = max(abs(val - point_xi[x]) for val, x in zip(values, xi, strict=True))
@@ -204,7 +282,7 @@ def solve_closed_form(
     if best is None:
         return None
     # the guards are evaluated with the floating-point forms
-    back = [Guard(g.expr.subs(best_num), g.kind, g.text) for g in (*guards, *best_guards)]
+    back = [Guard(g.expr.subs(_restricted(g.expr, best_num)), g.kind, g.text) for g in (*guards, *best_guards)]
     numeric = tuple(best_num[x] for x in xi)
     symbolic = tuple(best[x] for x in xi)
     return ClosedForm(symbolic, tuple(back), () if numeric == symbolic else numeric)
