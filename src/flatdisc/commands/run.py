@@ -51,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def format_run(summ: dict, out: Path) -> str:
+    from ..studies.experiment import accuracy_line  # the RK4 plant's check against solve_ivp
+
     state = "complete" if summ["complete"] else f"INCOMPLETE after {summ['steps_completed']} of {summ['steps']} steps"
     state += f", tracking {summ['verdict']}"
     eig = ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in summ["closed_loop_eigenvalues"])
@@ -64,6 +66,7 @@ def format_run(summ: dict, out: Path) -> str:
             f"  model error max: {summ['model_error_max_abs']:.3e} (relative {summ['relative_error_max']:.3e})",
             f"  final tracking error |φ(x(T), y[N]) − φ*(T)|: {track}",
             f"  verdict: {summ['verdict']}: {summ['verdict_reason']}",
+            *filter(None, [accuracy_line(summ)]),
             "  wrote " + written(out, "summary.json", "trajectory.csv", "figure.png"),
         ]
     )

@@ -18,7 +18,7 @@ import sympy as sp
 from ..certificate.derive import derive
 from ..control.spec import ControllerSpec
 from ..errors import ConfigError, MapError
-from ..io.limits import require_states, require_steps
+from ..io.limits import MAX_SUBSTEPS, require_states, require_steps
 from ..io.progress import StderrProgress
 from ..maps import Alpha, Custom, DiscretizationMap, Exact
 from ..model.expressions import parse_expression
@@ -397,12 +397,23 @@ def _simulation(tab: Reader | None, n: int, r: int) -> SimulationSpec | None:
     if isinstance(reset, bool) or not isinstance(reset, int) or reset < 0:
         raise ConfigError(f"{tab.where('reset_every')}: expected a non-negative integer, got {reset!r}")
     plant = tab.table("plant", required=False)
-    method, rtol, atol = "RK45", 1e-10, 1e-12
-    if plant is not None:
+    method, rtol, atol, integrator, substeps = "RK45", 1e-10, 1e-12, "solve_ivp", 16
+    if plant is not None and plant.get("method", method) == "rk4":  # fixed-step RK4, `substeps` per interval
+        plant.only("method", "substeps")
+        integrator, substeps = "rk4", plant.get("substeps", substeps)
+        if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= MAX_SUBSTEPS:
+            raise ConfigError(
+                f"{plant.where('substeps')}: expected a positive integer of at most {MAX_SUBSTEPS:,} "
+                f"(MAX_SUBSTEPS), got {substeps!r}"
+            )
+    elif plant is not None:
         plant.only("method", "rtol", "atol")
         method = plant.get("method", method)
         if method not in ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA"):
-            raise ConfigError(f"{plant.where('method')}: unknown solve_ivp method {method!r}")
+            raise ConfigError(
+                f"{plant.where('method')}: unknown plant method {method!r} (a solve_ivp method "
+                'RK45, RK23, DOP853, Radau, BDF, LSODA, or "rk4" with substeps)'
+            )
         rtol = plant.number("rtol", rtol, positive=True)
         atol = plant.number("atol", atol, positive=True)
         if rtol < 100 * 2.220446049250313e-16:
@@ -423,6 +434,8 @@ def _simulation(tab: Reader | None, n: int, r: int) -> SimulationSpec | None:
         method=method,
         rtol=rtol,
         atol=atol,
+        integrator=integrator,
+        substeps=substeps,
     )
     for key, values in (("initial_state", spec.initial_state), ("initial_compensator", spec.initial_compensator)):
         big = [v for v in values if abs(v) > MAX_STATE]

@@ -30,7 +30,7 @@ from ..planning.plan import plan
 from ..scheme.lifted import DiscreteModel, discretize
 from ..simulation.chart_diagnosis import check_initial_state
 from ..simulation.closed_loop import ClosedLoopResult, simulate
-from ..simulation.plant import Plant
+from ..simulation.plant import Plant, RK4Plant, check_intervals, make_plant
 from ..simulation.verdict import tracking_verdict
 from .plan import plan_reference
 
@@ -47,6 +47,8 @@ class Experiment:
     reference: DiscreteReference
     result: ClosedLoopResult
     timings: dict[str, float] = field(default_factory=dict)
+    #: the RK4 plant against solve_ivp on a few intervals (:meth:`RK4Plant.accuracy_check`); None for solve_ivp
+    accuracy_check: dict[str, Any] | None = None
 
 
 def _require(problem: Problem) -> None:
@@ -78,10 +80,13 @@ def prepare(
     return vc, model, K, eigs
 
 
-def problem_plant(problem: Problem) -> Plant:
-    """The plant x' = f(x, u) of ``problem`` integrated as its [simulation] says (method, rtol, atol)."""
+def problem_plant(problem: Problem) -> Plant | RK4Plant:
+    """The plant x' = f(x, u) of ``problem`` integrated as its [simulation] says: solve_ivp
+    (method, rtol, atol) or the fixed-step RK4 (``method = "rk4"``, substeps)."""
     sim = problem.simulation
-    return Plant(problem.system, method=sim.method, rtol=sim.rtol, atol=sim.atol)
+    if sim.integrator == "rk4":
+        return make_plant(problem.system, method="rk4", substeps=sim.substeps)
+    return make_plant(problem.system, method=sim.method, rtol=sim.rtol, atol=sim.atol)
 
 
 def simulate_problem(
@@ -136,7 +141,12 @@ def run_experiment(problem: Problem, *, allow_unstable: bool = False, progress: 
         if bar is not None:
             bar.close()
     timings["simulate"] = time.perf_counter() - t1
-    return Experiment(problem, vc, model, K, eigs, ref, result, timings)
+    check = None
+    if isinstance(plant, RK4Plant):  # the run states its own integration accuracy
+        t2 = time.perf_counter()
+        check = plant.accuracy_check(result.x_plant, result.u, model.h, check_intervals(result.steps))
+        timings["accuracy_check"] = time.perf_counter() - t2
+    return Experiment(problem, vc, model, K, eigs, ref, result, timings, check)
 
 
 def summary(exp: Experiment) -> dict[str, Any]:
@@ -170,7 +180,7 @@ def summary(exp: Experiment) -> dict[str, Any]:
         "tracking_time": float(r.t[n_done]),
         "tracking_error_rms": np.sqrt(np.mean(err**2, axis=0)),
         "tracking_error_max": err.max(axis=0),
-        "plant": {"method": p.simulation.method, "rtol": p.simulation.rtol, "atol": p.simulation.atol},
+        "plant": _plant_summary(exp),
         "complete": r.complete,
         "verdict": verdict.verdict,
         "verdict_reason": verdict.reason,
@@ -193,6 +203,38 @@ def summary(exp: Experiment) -> dict[str, Any]:
             "chart_exit": r.chart_exit.label if r.chart_exit else None,
         }
     return out
+
+
+def _plant_summary(exp: Experiment) -> dict[str, Any]:
+    """summary.json's ``plant``: the solve_ivp settings, or the RK4 plant's with its
+    ``accuracy_check`` against solve_ivp."""
+    sim = exp.problem.simulation
+    if sim.integrator != "rk4":
+        return {"method": sim.method, "rtol": sim.rtol, "atol": sim.atol}
+    return {
+        "method": "rk4",
+        "substeps": sim.substeps,
+        "dt": exp.problem.h / sim.substeps,
+        "accuracy_check": exp.accuracy_check,
+    }
+
+
+def accuracy_line(summ: dict[str, Any]) -> str | None:
+    """One line for the terminal: the RK4 plant's accuracy check of ``summ`` (a summary),
+    or None for a solve_ivp plant."""
+    check = summ.get("plant", {}).get("accuracy_check")
+    if not check:
+        return None
+    ref = check["reference"]
+    parts = [
+        f"k={r['interval']}: "
+        + ("failed" if r["max_relative_difference"] is None else f"{r['max_relative_difference']:.2e}")
+        for r in check["intervals"]
+    ]
+    return (
+        f"  plant: RK4, {summ['plant']['substeps']} substeps; max relative difference from solve_ivp "
+        f"{ref['solver']} (rtol {ref['rtol']:g}) on the first, a middle and the last interval: {', '.join(parts) or 'none'}"
+    )
 
 
 def trajectory_table(exp: Experiment) -> str:

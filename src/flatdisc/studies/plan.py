@@ -36,7 +36,7 @@ from ..model.display import shown_latex
 from ..planning.plan import Plan, plan
 from ..scheme.lifted import DiscreteModel, discretize
 from ..simulation.closed_loop import ClosedLoopResult, simulate
-from ..simulation.plant import Plant
+from ..simulation.plant import Plant, RK4Plant
 from ..simulation.verdict import tracking_verdict
 
 
@@ -108,10 +108,13 @@ def open_loop(p: Plan, plant: Plant) -> OpenLoop:
     return OpenLoop(h * np.arange(len(xs)), xs, error is None, error)
 
 
-def _plant(problem: Problem) -> Plant:
+def _plant(problem: Problem) -> Plant | RK4Plant:
+    """The plant of the plan's validations: as [simulation] says (solve_ivp or RK4), RK45 without one."""
     sim = problem.simulation
     if sim is None:
         return Plant(problem.system)
+    if sim.integrator == "rk4":
+        return RK4Plant(problem.system, substeps=sim.substeps)
     return Plant(problem.system, method=sim.method, rtol=sim.rtol, atol=sim.atol)
 
 
