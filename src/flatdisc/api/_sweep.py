@@ -12,6 +12,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..io.files import finite_json
 from ..io.limits import MAX_SAMPLES
+from ..simulation.sweep import DEFAULT_CHUNK
 from ..studies.monte_carlo import (
     DEFAULT_CHECK,
     DEFAULT_RADIUS,
@@ -75,11 +76,12 @@ class SweepResult:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON-safe ``sweep.json`` (`flatdisc sweep --json`; ``timings_seconds`` gains
-        ``write`` once :meth:`write` has run)."""
+        ``write`` once :meth:`write` has run): statistics of every sample, per-sample
+        records of the first 1,000 (the arrays of this object have them all)."""
         return finite_json(study_summary(self.study))
 
     def table(self) -> str:
-        """The text of ``sweep.csv`` (one row per sample)."""
+        """The text of ``sweep.csv`` (one row per sample; :meth:`write` streams it instead)."""
         return study_table(self.study)
 
     def write(self, out_dir: str | Path) -> list[Path]:
@@ -119,13 +121,16 @@ def sweep(
     check: int = DEFAULT_CHECK,
     allow_unstable: bool = False,
     progress: bool = True,
+    chunk_size: int = DEFAULT_CHUNK,
 ) -> SweepResult:
     """Run the closed loop of ``config`` (a path, a :class:`Problem`, None: the bundled
     seed example) from many initial states: ``samples`` points drawn uniformly from the box
     initial_state ± ``radius`` (NumPy ``default_rng(seed)``), or ``initial_states``: a CSV
     file (one state per row, n or n + r values, optional header) or an (N, n) / (N, n + r)
     array. The plant is a batched fixed-step RK4 with ``substeps`` per interval whose first
-    ``check`` samples are rerun with solve_ivp (``integrator="solve_ivp"``: every sample)."""
+    ``check`` samples are rerun with solve_ivp (``integrator="solve_ivp"``: every sample).
+    The samples run in chunks of ``chunk_size`` (memory and cache use; the per-sample
+    results are the same for every chunk size)."""
     if (samples is None) == (initial_states is None):
         raise ConfigError("give exactly one of samples or initial_states")
     if samples is not None and not (isinstance(samples, (int, np.integer)) and 1 <= samples <= MAX_SAMPLES):
@@ -134,6 +139,8 @@ def sweep(
         raise ConfigError(f"integrator must be 'rk4' or 'solve_ivp', got {integrator!r}")
     if not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+        raise ConfigError(f"chunk_size must be a positive integer, got {chunk_size!r}")
     problem = as_problem(config, default_seed=True)
     initial, source = None, None
     if isinstance(initial_states, (str, os.PathLike)):
@@ -164,5 +171,6 @@ def sweep(
         check=check,
         allow_unstable=allow_unstable,
         progress=progress,
+        chunk_size=int(chunk_size),
     )
     return SweepResult(study)

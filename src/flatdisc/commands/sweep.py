@@ -1,5 +1,5 @@
 """`flatdisc sweep [CONFIG] (--initial-states FILE | --samples N) [--seed S] [--radius R]
-[--integrator rk4|solve_ivp] [--substeps K] [--check M] [--out DIR] [--json] [--allow-unstable]`."""
+[--integrator rk4|solve_ivp] [--substeps K] [--check M] [--chunk-size C] [--out DIR] [--json] [--allow-unstable]`."""
 
 from __future__ import annotations
 
@@ -12,11 +12,21 @@ from ..examples_path import bundled_example
 from ..io.files import json_text
 from ..io.limits import MAX_SAMPLES, MAX_SUBSTEPS
 from ..io.progress import StderrProgress
+from ..simulation.sweep import DEFAULT_CHUNK
 from ..studies.monte_carlo import DEFAULT_CHECK, DEFAULT_RADIUS, DEFAULT_SUBSTEPS
 from .options import integer, output_folder, real, written
 
 # the flags passed on to api.sweep unchanged (each flag's dest is its keyword)
-STUDY_FLAGS = ("samples", "initial_states", "seed", "radius", "integrator", "substeps", "check", "allow_unstable")
+STUDY_FLAGS = (
+    "samples",
+    "initial_states",
+    "seed",
+    "radius",
+    "integrator",
+    "substeps",
+    "check",
+    "allow_unstable",
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -62,6 +72,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="M",
         help=f"with rk4: rerun the first M samples with solve_ivp and report the difference (default {DEFAULT_CHECK}; 0 skips)",
     )
+    p.add_argument(
+        "--chunk-size",
+        type=integer(1, MAX_SAMPLES),
+        default=DEFAULT_CHUNK,
+        metavar="C",
+        help=f"samples run together per batch (default {DEFAULT_CHUNK}; the results do not depend on it)",
+    )
     p.add_argument("--out", type=output_folder, default="flatdisc-out", help="output folder (default: ./flatdisc-out)")
     p.add_argument("--json", action="store_true", help="print sweep.json to stdout")
     p.add_argument("--allow-unstable", action="store_true", help="run even if A_h + B_h K is not Schur stable")
@@ -70,7 +87,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = args.config if args.config is not None else bundled_example("seed")
-    result = api.sweep(config, **{flag: getattr(args, flag) for flag in STUDY_FLAGS})
+    chunk = getattr(args, "chunk_size", DEFAULT_CHUNK)  # a Namespace built without the flag: the default
+    result = api.sweep(config, **{flag: getattr(args, flag) for flag in STUDY_FLAGS}, chunk_size=chunk)
     with StderrProgress("sweep") as say:  # a long result takes seconds to write (its figure, its CSV)
         say("writing sweep.csv, sweep.json and sweep.png")
         result.write(args.out)
@@ -101,8 +119,9 @@ def format_sweep(summ: dict, out: Path) -> str:
         lines.append(
             f"  sample {p['index']}: {p['status']} at step {p['exit_step']} (t = {p['exit_time']:.6g} s): {p['reason']}"
         )
-    if len(exits) > 5:
-        lines.append(f"  … and {len(exits) - 5} more (see sweep.csv)")
+    stopped = summ["samples"] - c["complete"]  # per_sample holds the first records only
+    if stopped > min(len(exits), 5):
+        lines.append(f"  … and {stopped - min(len(exits), 5)} more (see sweep.csv)")
     t = summ["timings_seconds"]
     lines.append(f"  time: build {t['verify_and_build']:.2f} s, closed loops {t['simulate']:.2f} s")
     lines.append("  wrote " + written(out, "sweep.json", "sweep.csv", "sweep.png"))

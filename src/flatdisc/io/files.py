@@ -51,7 +51,7 @@ import stat
 import sys
 import tempfile
 import threading
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -97,10 +97,19 @@ def _new_file_mode() -> int:
     return 0o666 & ~_umask()
 
 
-def _write_synced(path: str | Path, data: bytes, mode: int) -> None:
+#: the content of a streamed output file: a function giving its pieces (str as UTF-8, or
+#: bytes) afresh at each call, written one by one so the file is never whole in memory
+Stream = Callable[[], Iterable[str | bytes]]
+
+
+def _write_synced(path: str | Path, data: bytes | Stream, mode: int) -> None:
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "wb") as fh:
-        fh.write(data)
+        if callable(data):
+            for piece in data():
+                fh.write(piece.encode("utf-8") if isinstance(piece, str) else piece)
+        else:
+            fh.write(data)
         fh.flush()
         os.fsync(fh.fileno())
     os.chmod(path, mode)
@@ -245,10 +254,12 @@ def _swap_possible(out: Path) -> bool:
         return False
 
 
-def write_files(out_dir: Path, files: Mapping[str, str | bytes]) -> list[Path]:
+def write_files(out_dir: Path, files: Mapping[str, str | bytes | Stream]) -> list[Path]:
     """Write already rendered output files (text as UTF-8) into ``out_dir`` as one set:
     afterwards, and after an interruption at any moment, ``out_dir`` holds all the old
-    files or all the new ones (see the module docstring); their paths."""
+    files or all the new ones (see the module docstring); their paths. A file given as a
+    :data:`Stream` is written piece by piece into the staging folder (called again if the
+    set falls back to the one-by-one writing)."""
     given = Path(out_dir)
     names = list(files)
     for name in names:
@@ -266,7 +277,7 @@ def write_files(out_dir: Path, files: Mapping[str, str | bytes]) -> list[Path]:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"cannot write into {given}: {exc.strerror or exc}") from None
-    data = {n: (c.encode("utf-8") if isinstance(c, str) else bytes(c)) for n, c in files.items()}
+    data = {n: (c.encode("utf-8") if isinstance(c, str) else c if callable(c) else bytes(c)) for n, c in files.items()}
     _remove_stale_stages(out.parent, out.name)
     swap = _swap_possible(out)
     stage: str | None = None
@@ -293,7 +304,7 @@ class _NoSwap(Exception):
     """Internal: the staging folder cannot be swapped in; write the files one by one."""
 
 
-def _write_swapped(stage: Path, out: Path, given: Path, data: Mapping[str, bytes]) -> list[Path]:
+def _write_swapped(stage: Path, out: Path, given: Path, data: Mapping[str, bytes | Stream]) -> list[Path]:
     mode = _new_file_mode()
     for name, content in data.items():
         _write_synced(stage / name, content, mode)
@@ -338,7 +349,7 @@ def _write_swapped(stage: Path, out: Path, given: Path, data: Mapping[str, bytes
     return [given / name for name in data]
 
 
-def _write_one_by_one(out: Path, given: Path, data: Mapping[str, bytes]) -> list[Path]:
+def _write_one_by_one(out: Path, given: Path, data: Mapping[str, bytes | Stream]) -> list[Path]:
     """The fallback: a staging folder inside ``out``, then one rename per file."""
     out.mkdir(parents=True, exist_ok=True)
     inner = Path(tempfile.mkdtemp(dir=out, prefix=f".flatdisc-{os.getpid()}-"))

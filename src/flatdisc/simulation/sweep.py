@@ -89,6 +89,17 @@ def plant_for(
     return Plant(system, method=method, rtol=rtol, atol=atol)
 
 
+#: samples per chunk of the batched loop: the working arrays of a chunk stay in the CPU's
+#: caches (measured on the 2-core machine: 8,192 to 16,384 samples per chunk were fastest per
+#: sample-step at 10⁵ samples; 10⁵ in one batch cost 3.9× per sample-step what 10⁴ did).
+DEFAULT_CHUNK = 8192
+
+
+def chunk_count(count: int, chunk_size: int) -> int:
+    """The number of chunks of ``chunk_size`` samples that hold ``count`` samples (⌈count/chunk⌉)."""
+    return max(1, -(-int(count) // int(chunk_size)))
+
+
 def sweep(
     model: DiscreteModel,
     plant: BatchPlant,
@@ -99,14 +110,99 @@ def sweep(
     reset_every: int,
     record: Sequence[int] = (),
     progress: Callable[[int], None] | None = None,
+    chunk_size: int = DEFAULT_CHUNK,
 ) -> SweepResult:
     """Run len(x0) closed loops for ``controller.steps`` steps; see the module docstring.
 
     x0 is (N, n); y0 is (N, r) or (r,) (the same compensator state for every sample);
     every signal of the samples ``record`` is kept (``trajectories``: their x(kh)).
-    """
-    spec = LoopSpec(reset_every=reset_every, record=tuple(int(i) for i in record))
-    return SweepResult(**closed_loop(model, plant, controller, x0, y0, spec, progress).__dict__)
+
+    The samples run in consecutive chunks of ``chunk_size`` (the last one shorter), each
+    chunk a batched loop of its own: every operation of the loop acts on each sample's row
+    alone, so each sample's outcome is the one of the unchunked loop, bit for bit (tested
+    for chunk sizes 1, 7 and N). A chunk of one sample of a larger sweep runs as that sample
+    twice: a batch of one takes the one-point code and (1, ·) matrix products of ``flatdisc
+    run``, which round differently; a sweep of one sample is that loop of ``run``, as before.
+    (Not covered: once every other sample of a chunk has stopped, its last running sample
+    takes that one-point code, as the last running sample of an unchunked sweep always did;
+    its later steps may then differ from the unchunked run in the last bits.)
+    ``progress`` gets the steps done summed over the chunks (of
+    ``steps × chunk_count(N, chunk_size)``)."""
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+        raise ConfigError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    count, n = x0.shape
+    r = model.n_xi - n
+    y0 = np.asarray(y0, dtype=float)
+    y0 = np.broadcast_to(y0.reshape(-1, r) if r else np.zeros((1, 0)), (count, r))
+    record = sorted({int(i) for i in record})
+    steps = controller.steps
+    parts: list[LoopResult] = []
+    for c, start in enumerate(range(0, count, int(chunk_size))):
+        stop = min(start + int(chunk_size), count)
+        rec = tuple(i - start for i in record if start <= i < stop)
+        tick = None if progress is None else (lambda k, done=c * steps: progress(done + k))
+        if stop - start == 1 and count > 1:  # alone, it would take the one-point code and (1, ·) products
+            part = closed_loop(
+                model, plant, controller, x0[[start, start]], y0[[start, start]], LoopSpec(reset_every, rec), tick
+            )
+            part = _first(part)
+        else:
+            part = closed_loop(
+                model, plant, controller, x0[start:stop], y0[start:stop], LoopSpec(reset_every, rec), tick
+            )
+        parts.append(part)
+    return SweepResult(**_joined(parts, int(chunk_size)).__dict__)
+
+
+def _first(two: LoopResult) -> LoopResult:
+    """Sample 0 of a loop run on one sample twice (its two rows are the same loop)."""
+    return LoopResult(
+        x0=two.x0[:1],
+        y0=two.y0[:1],
+        h=two.h,
+        steps=two.steps,
+        status=two.status[:1],
+        steps_completed=two.steps_completed[:1],
+        exit_step=two.exit_step[:1],
+        reason=two.reason[:1],
+        chart_exit=two.chart_exit[:1],
+        tracking_error_final=two.tracking_error_final[:1],
+        relative_error_max=two.relative_error_max[:1],
+        flatness_residual_max=two.flatness_residual_max[:1],
+        integrator=two.integrator,
+        errors={i: e for i, e in two.errors.items() if i == 0},
+        signals={i: s for i, s in two.signals.items() if i == 0},
+    )
+
+
+def _joined(parts: list[LoopResult], chunk_size: int) -> LoopResult:
+    """The chunks' results as one: arrays and lists concatenated in sample order, the
+    errors and signals of chunk c re-keyed by the global index (c·chunk_size + local)."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    errors, signals = {}, {}
+    for c, p in enumerate(parts):
+        errors.update({c * chunk_size + i: e for i, e in p.errors.items()})
+        signals.update({c * chunk_size + i: s for i, s in p.signals.items()})
+    return LoopResult(
+        x0=np.concatenate([p.x0 for p in parts]),
+        y0=np.concatenate([p.y0 for p in parts]),
+        h=first.h,
+        steps=first.steps,
+        status=[s for p in parts for s in p.status],
+        steps_completed=np.concatenate([p.steps_completed for p in parts]),
+        exit_step=np.concatenate([p.exit_step for p in parts]),
+        reason=[s for p in parts for s in p.reason],
+        chart_exit=np.concatenate([p.chart_exit for p in parts]),
+        tracking_error_final=np.concatenate([p.tracking_error_final for p in parts]),
+        relative_error_max=np.concatenate([p.relative_error_max for p in parts]),
+        flatness_residual_max=np.concatenate([p.flatness_residual_max for p in parts]),
+        integrator=first.integrator,
+        errors=errors,
+        signals=signals,
+    )
 
 
 def box_samples(center: Sequence[float], radius: float | Sequence[float], count: int, seed: int) -> np.ndarray:

@@ -12,12 +12,14 @@ from __future__ import annotations
 import csv
 import io
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..chart_exit import ChartExit
 from ..config import Problem, read_text
 from ..config.loader import MAX_STATE  # where the plant counts as blown up
 from ..config.reader import real_text
@@ -26,17 +28,22 @@ from ..control.reference import discrete_reference
 from ..errors import ConfigError
 from ..figures.render import discard_stale, png_or_warning
 from ..figures.sweep import histogram_png
-from ..io.files import csv_text, json_text, write_files
+from ..io.files import json_text, write_files
 from ..io.limits import MAX_RK4_SUBSTEPS, MAX_SAMPLE_STEPS, MAX_SAMPLES, MAX_STEPS, MAX_SUBSTEPS
 from ..io.progress import Progress
 from ..model.display import shown_text
 from ..simulation.chart_diagnosis import check_initial_state
-from ..simulation.sweep import COMPLETE, SweepResult, box_samples, plant_for, sweep
+from ..simulation.sweep import COMPLETE, DEFAULT_CHUNK, SweepResult, box_samples, chunk_count, plant_for, sweep
 from .experiment import prepare
 
 DEFAULT_RADIUS = 0.05
 DEFAULT_SUBSTEPS = 4
 DEFAULT_CHECK = 2
+#: sweep.json holds the per-sample records of at most this many samples (the first ones by
+#: index); sweep.csv holds every sample
+PER_SAMPLE_JSON = 1000
+#: rows of sweep.csv formatted at a time while it is streamed to disk
+CSV_ROWS_PER_PIECE = 4096
 
 
 @dataclass
@@ -208,12 +215,14 @@ def run_study(
     allow_unstable: bool = False,
     progress: bool = True,
     source: dict[str, Any] | None = None,
+    chunk_size: int = DEFAULT_CHUNK,
 ) -> Study:
     """Prepare the experiment of ``problem`` and run its closed loop from many initial
     states: ``initial`` (N, n) or (N, n + r), or ``samples`` points of the box
     initial_state ± radius. With the RK4 plant, the first ``check`` samples are run again
     with ``solve_ivp`` (the config's plant settings) and the differences are reported as
-    the integrator's accuracy."""
+    the integrator's accuracy. The samples run in chunks of ``chunk_size`` (see
+    :func:`flatdisc.simulation.sweep.sweep`; the results do not depend on it)."""
 
     timings: dict[str, float] = {}
     count = len(np.atleast_2d(initial)) if initial is not None else int(samples or 0)
@@ -257,10 +266,20 @@ def run_study(
     checked = list(range(min(int(check), len(x0)))) if integrator == "rk4" else []
     controller = TrackingController(K, ref)
     t1 = time.perf_counter()
-    bar = Progress(steps, f"sweep of {len(x0)}") if progress else None
+    bar = Progress(steps * chunk_count(len(x0), chunk_size), f"sweep of {len(x0)}") if progress else None
     try:
         plant = plant_for(problem.system, integrator, substeps=substeps, **plant_opts)
-        result = sweep(model, plant, controller, x0, y0, reset_every=sim.reset_every, record=checked, progress=bar)
+        result = sweep(
+            model,
+            plant,
+            controller,
+            x0,
+            y0,
+            reset_every=sim.reset_every,
+            record=checked,
+            progress=bar,
+            chunk_size=chunk_size,
+        )
     finally:
         if bar is not None:
             bar.close()
@@ -329,12 +348,15 @@ def _stats(values: np.ndarray) -> dict[str, float] | None:
 
 
 def study_summary(study: Study) -> dict[str, Any]:
-    """The content of ``sweep.json``."""
+    """The content of ``sweep.json``: the statistics of all samples and the per-sample
+    records of the first :data:`PER_SAMPLE_JSON` (``per_sample_shown`` says how many of
+    how many; sweep.csv has every sample), so its size is bounded whatever N."""
     p, r = study.problem, study.result
     ok = np.array([s == COMPLETE for s in r.status], dtype=bool)
     track_max = r.tracking_error_final.max(axis=1) if r.tracking_error_final.size else np.zeros(r.count)
     per = []
-    for i in range(r.count):
+    shown = min(r.count, PER_SAMPLE_JSON)
+    for i in range(shown):
         per.append(
             {
                 "index": i,
@@ -371,12 +393,20 @@ def study_summary(study: Study) -> dict[str, Any]:
             "flatness_residual_max": _stats(r.flatness_residual_max[ok]),
         },
         "timings_seconds": dict(study.timings),
+        "per_sample_shown": {"records": shown, "of": r.count, "all_samples_in": "sweep.csv"},
         "per_sample": per,
     }
 
 
 def study_table(study: Study) -> str:
-    """``sweep.csv``: one row per sample."""
+    """``sweep.csv``: one row per sample (the text of :func:`study_table_pieces` joined)."""
+    return "".join(study_table_pieces(study))
+
+
+def study_table_pieces(study: Study, rows: int = CSV_ROWS_PER_PIECE) -> Iterator[str]:
+    """``sweep.csv`` as pieces of text: the header, then ``rows`` samples at a time (each
+    float as its shortest round-trip ``repr``, an absent value empty), so the file can be
+    streamed without being whole in memory."""
     p, r = study.problem, study.result
     xs = [str(s) for s in p.system.states]
     ys = [str(s) for s in p.certificate.compensator_states]
@@ -388,27 +418,45 @@ def study_table(study: Study) -> str:
         + [f"tracking_error_final_{j + 1}" for j in range(m)]
         + ["tracking_error_final_max", "relative_error_max", "flatness_residual_max", "chart_exit"]
     )
-    rows = []
-    for i in range(r.count):
-        rows.append(
-            [i, r.status[i], int(r.steps_completed[i]), None if r.exit_step[i] < 0 else int(r.exit_step[i])]
-            + [r.exit_time(i), r.reason[i] or None, *r.x0[i], *r.y0[i], *r.tracking_error_final[i]]
-            + [float(r.tracking_error_final[i].max()), r.relative_error_max[i], r.flatness_residual_max[i]]
-            + [r.chart_exit_label(i)]
-        )
-    return csv_text(header, rows)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    yield buf.getvalue()
+    labels = {int(c): c.label for c in ChartExit if c is not ChartExit.OK}
+    for start in range(0, r.count, rows):
+        sl = slice(start, min(start + rows, r.count))
+        exit_step = r.exit_step[sl].tolist()
+        te = r.tracking_error_final[sl]
+        columns = [
+            range(sl.start, sl.stop),
+            r.status[sl],
+            r.steps_completed[sl].tolist(),
+            ["" if e < 0 else e for e in exit_step],
+            ["" if e < 0 else repr(float(e * r.h)) for e in exit_step],  # SweepResult.exit_time
+            r.reason[sl],
+            *(map(repr, col) for col in r.x0[sl].T.tolist()),
+            *(map(repr, col) for col in r.y0[sl].T.tolist()),
+            *(map(repr, col) for col in te.T.tolist()),
+            map(repr, te.max(axis=1).tolist()),
+            map(repr, r.relative_error_max[sl].tolist()),
+            map(repr, r.flatness_residual_max[sl].tolist()),
+            [labels.get(c, "") for c in r.chart_exit[sl].tolist()],
+        ]
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerows(zip(*columns, strict=True))
+        yield buf.getvalue()
 
 
 def write_study(study: Study, out_dir: Path) -> dict[str, Any]:
-    """Write sweep.csv, sweep.json and sweep.png atomically (rendered first); return the summary."""
+    """Write sweep.csv (streamed, :func:`study_table_pieces`), sweep.json and sweep.png
+    atomically as one set (the figure rendered first); return the summary."""
     t0 = time.perf_counter()
     png = png_or_warning(lambda: histogram_png(study.result, study.problem.name), "sweep.png")
-    table = study_table(study)
-    study.timings["write"] = time.perf_counter() - t0
+    study.timings["write"] = time.perf_counter() - t0  # the figure; the CSV is written with the set
     summ = study_summary(study)
     text = json_text(summ)
     figure = {} if png is None else {"sweep.png": png}
-    write_files(out_dir, {"sweep.csv": table, **figure, "sweep.json": text})
+    write_files(out_dir, {"sweep.csv": lambda: study_table_pieces(study), **figure, "sweep.json": text})
     if png is None:  # not drawn: no sweep.png of an earlier run beside the new files
         discard_stale(out_dir, "sweep.png")
     return summ

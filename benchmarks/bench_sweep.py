@@ -1,0 +1,226 @@
+"""Issue 15 §3, sweeps at 10⁵ samples: chunked batch, streamed CSV, bounded sweep.json.
+
+    python benchmarks/bench_sweep.py [--steps K] [--repeat R] [--scan]
+
+The seed example with its horizon cut to K steps (default 10). Measured in this run:
+
+- per sample-step cost of the batched loop (``flatdisc.simulation.sweep.sweep``, RK4 plant)
+  at N = 10⁴ and N = 10⁵, median of R runs: chunked (the default chunk size) and, as the
+  baseline, the whole batch at once (chunk size N, the loop before issue 15). Target:
+  cost(10⁵)/cost(10⁴) ≤ 1.1 in the same run;
+- peak memory (``ru_maxrss`` of a fresh process, and the ``tracemalloc`` peak of its
+  sweep and write) of ``flatdisc.sweep(..., samples=10⁵).write(out)``: the shipped path
+  (chunked, CSV streamed, sweep.json bounded) against the path before issue 15 (one batch,
+  the CSV built as one text, one JSON record per sample). Target ≤ 300 MiB;
+- that the chunked and unchunked per-sample results are identical (bitwise);
+- with ``--scan``: the per sample-step cost at 10⁵ for several chunk sizes (how the
+  default was chosen).
+
+Prints one Markdown table: target | measured | baseline (same run) | ratio | met / not met.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SEED = ROOT / "examples" / "seed.toml"
+
+
+def say(text: str) -> None:
+    print(f"bench_sweep: {text}", file=sys.stderr, flush=True)
+
+
+def short_config(folder: Path, steps: int) -> Path:
+    """The seed example with [simulation] horizon = steps·h (h = 0.05)."""
+    text = SEED.read_text()
+    old = "horizon = 10.0\ninitial_state"
+    assert old in text, "examples/seed.toml changed: update bench_sweep.py"
+    path = folder / "seed_short.toml"
+    path.write_text(text.replace(old, f"horizon = {steps * 0.05!r}\ninitial_state"))
+    return path
+
+
+def loop_parts(config: Path):
+    import flatdisc as fd
+    from flatdisc.control.controller import TrackingController
+    from flatdisc.studies.experiment import run_experiment
+
+    problem = fd.load(config)
+    exp = run_experiment(problem, progress=False)
+    return problem, exp, TrackingController(exp.K, exp.reference)
+
+
+def timed_sweep(problem, exp, controller, count: int, chunk: int, repeat: int) -> tuple[float, object]:
+    """Median seconds per sample-step of ``repeat`` sweeps of ``count`` samples."""
+    from flatdisc.simulation.sweep import box_samples, plant_for, sweep
+
+    sim = problem.simulation
+    x0 = box_samples(sim.initial_state, 0.05, count, 0)
+    y0 = np.array(sim.initial_compensator)
+    plant = plant_for(problem.system)
+    times, res = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        res = sweep(exp.model, plant, controller, x0, y0, reset_every=sim.reset_every, chunk_size=chunk)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times)) / (count * controller.steps), res
+
+
+CHILD = r"""
+import json, resource, sys, time, tracemalloc
+from pathlib import Path
+import flatdisc as fd
+from flatdisc.io.files import json_text, write_files
+from flatdisc.studies import monte_carlo as mc
+
+config, out, mode, count = sys.argv[1], Path(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+fd.sweep(config, samples=8, progress=False)  # imports and the build, outside the peak
+tracemalloc.start()
+t = time.perf_counter()
+if mode == "new":
+    res = fd.sweep(config, samples=count, check=0, progress=False)
+    res.write(out)
+else:  # before issue 15: one batch, the CSV as one text, every per-sample record in sweep.json
+    mc.PER_SAMPLE_JSON = count
+    res = fd.sweep(config, samples=count, check=0, progress=False, chunk_size=count)
+    study = res.study
+    summ = mc.study_summary(study)
+    write_files(out, {"sweep.csv": mc.study_table(study), "sweep.json": json_text(summ)})
+wall = time.perf_counter() - t
+_, peak = tracemalloc.get_traced_memory()
+tracemalloc.stop()
+rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+print(json.dumps({"rss_mib": rss, "traced_mib": peak / 2**20, "seconds": wall,
+                  "json_bytes": (out / "sweep.json").stat().st_size, "csv_bytes": (out / "sweep.csv").stat().st_size}))
+"""
+
+
+def memory(config: Path, mode: str, count: int) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "MPLBACKEND": "Agg"}
+        out = subprocess.run(
+            [sys.executable, "-c", CHILD, str(config), str(Path(tmp) / "out"), mode, str(count)],
+            capture_output=True,
+            text=True,
+            env=env,
+            check=True,
+        )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def same(a, b) -> bool:
+    keys = ("tracking_error_final", "relative_error_max", "flatness_residual_max", "steps_completed", "exit_step")
+    return a.status == b.status and all(np.array_equal(getattr(a, k), getattr(b, k)) for k in keys)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--scan", action="store_true", help="also time chunk sizes 2k..32k at 10⁵")
+    args = parser.parse_args(argv)
+    from flatdisc.simulation.sweep import DEFAULT_CHUNK
+
+    small, big = 10_000, 100_000
+    with tempfile.TemporaryDirectory() as tmp:
+        config = short_config(Path(tmp), args.steps)
+        problem, exp, controller = loop_parts(config)
+        say(f"timing the loop: {small:,} and {big:,} samples × {controller.steps} steps, {args.repeat} runs each")
+        c_small, r_small = timed_sweep(problem, exp, controller, small, DEFAULT_CHUNK, args.repeat)
+        b_small, u_small = timed_sweep(problem, exp, controller, small, small, args.repeat)
+        c_big, r_big = timed_sweep(problem, exp, controller, big, DEFAULT_CHUNK, args.repeat)
+        b_big, u_big = timed_sweep(problem, exp, controller, big, big, args.repeat)
+        identical = same(r_small, u_small) and same(r_big, u_big)
+        scan = {}
+        if args.scan:
+            for chunk in (2048, 4096, 8192, 16384, 32768):
+                say(f"chunk {chunk}")
+                scan[chunk], _ = timed_sweep(problem, exp, controller, big, chunk, args.repeat)
+        say(f"peak memory of a {big:,}-sample sweep and its files, in fresh processes (new, before)")
+        new = memory(config, "new", big)
+        old = memory(config, "old", big)
+
+    us = 1e6
+    rows = [
+        (
+            "per sample-step cost 10⁵ / 10⁴ ≤ 1.1",
+            f"{c_big / c_small:.2f} ({c_big * us:.3f} / {c_small * us:.3f} µs)",
+            f"{b_big / b_small:.2f} ({b_big * us:.3f} / {b_small * us:.3f} µs), one batch",
+            f"{(c_big / c_small) / (b_big / b_small):.2f}",
+            "met" if c_big / c_small <= 1.1 else "not met",
+        ),
+        (
+            "per sample-step cost at 10⁵ (chunked vs one batch)",
+            f"{c_big * us:.3f} µs",
+            f"{b_big * us:.3f} µs",
+            f"{c_big / b_big:.2f}",
+            "",
+        ),
+        (
+            "peak memory (ru_maxrss) at 10⁵ ≤ 300 MiB",
+            f"{new['rss_mib']:.0f} MiB",
+            f"{old['rss_mib']:.0f} MiB (one batch, whole CSV, full JSON)",
+            f"{new['rss_mib'] / old['rss_mib']:.2f}",
+            "met" if new["rss_mib"] <= 300 else "not met",
+        ),
+        (
+            "tracemalloc peak of sweep + write at 10⁵",
+            f"{new['traced_mib']:.0f} MiB",
+            f"{old['traced_mib']:.0f} MiB",
+            f"{new['traced_mib'] / old['traced_mib']:.2f}",
+            "",
+        ),
+        (
+            "sweep + write at 10⁵ (wall)",
+            f"{new['seconds']:.1f} s",
+            f"{old['seconds']:.1f} s",
+            f"{new['seconds'] / old['seconds']:.2f}",
+            "",
+        ),
+        (
+            "sweep.json size at 10⁵",
+            f"{new['json_bytes'] / 1e6:.2f} MB",
+            f"{old['json_bytes'] / 1e6:.1f} MB",
+            f"{new['json_bytes'] / old['json_bytes']:.3f}",
+            "",
+        ),
+        (
+            "per-sample results chunked = one batch (10⁴, 10⁵)",
+            "bitwise identical" if identical else "DIFFERENT",
+            "",
+            "",
+            "met" if identical else "not met",
+        ),
+        ("compiled loop (Numba) ≤ 0.1× of today", "numba not installed here", "", "", "not measured"),
+    ]
+    for chunk, cost in scan.items():
+        rows.append(
+            (
+                f"per sample-step cost at 10⁵, chunk {chunk}",
+                f"{cost * us:.3f} µs",
+                f"{b_big * us:.3f} µs",
+                f"{cost / b_big:.2f}",
+                "",
+            )
+        )
+    print(f"sweep benchmark: seed example, {controller.steps} steps, RK4 plant (4 substeps), chunk {DEFAULT_CHUNK}")
+    print()
+    print("| target | measured | baseline (same run) | ratio | verdict |")
+    print("|---|---|---|---|---|")
+    for row in rows:
+        print("| " + " | ".join(row) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
