@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 import flatdisc as fd
 from flatdisc.cli import bundled_example
 from flatdisc.errors import ConfigError, PlantError
-from flatdisc.io.limits import MAX_SUBSTEPS
+from flatdisc.io.limits import MAX_RUN_SUBSTEPS, MAX_SUBSTEPS
 from flatdisc.model.system import ContinuousSystem
 from flatdisc.simulation.batched_plant import BatchedPlant
 from flatdisc.simulation.plant import CHECK_ATOL, CHECK_RTOL, CHECK_SOLVER, RK4Plant, check_intervals
@@ -62,7 +62,7 @@ def test_scalar_fused_numpy_paths_agree():
     batch, ok = BatchedPlant(_known(), substeps=8).advance(np.array([x0, x0]), np.array([u, u]), h)
     assert ok.all()
     np.testing.assert_allclose(batch, np.array([fused, fused]), rtol=1e-15, atol=0)
-    plant._step = None  # the loop over the generated vector field
+    plant._interval = None  # the loop over the generated vector field
     np.testing.assert_allclose(plant.advance(x0, u, 0.0, h), fused, rtol=1e-15, atol=0)
     out, ok, errs = plant.advance_batch(np.array([x0, x0]), np.array([u, u]), 0.0, h)
     np.testing.assert_allclose(out, batch, rtol=1e-15, atol=0)
@@ -188,6 +188,15 @@ def test_plan_validation_with_the_rk4_plant(write):
 def test_plant_table_is_validated(write, plant, match):
     with pytest.raises(ConfigError, match=match):
         fd.load(write(_seed_with(plant)))
+
+
+def test_run_substeps_limit(write):
+    """steps × substeps beyond MAX_RUN_SUBSTEPS is refused before any work (200,000 steps × 300)."""
+    text = _seed_with('{ method = "rk4", substeps = 300 }').replace("horizon = 10.0\n", "horizon = 10000.0\n", 1)
+    assert 200_000 * 300 > MAX_RUN_SUBSTEPS
+    with pytest.raises(ConfigError, match="MAX_RUN_SUBSTEPS"):
+        fd.load(write(text))
+    fd.load(write(text.replace("substeps = 300", "substeps = 16")))  # 3.2·10⁶: within
 
 
 def test_plant_table_accepts_rk4(write):

@@ -18,7 +18,7 @@ import sympy as sp
 from ..certificate.derive import derive
 from ..control.spec import ControllerSpec
 from ..errors import ConfigError, MapError
-from ..io.limits import MAX_SUBSTEPS, require_states, require_steps
+from ..io.limits import MAX_RUN_SUBSTEPS, MAX_SUBSTEPS, require_states, require_steps
 from ..io.progress import StderrProgress
 from ..maps import Alpha, Custom, DiscretizationMap, Exact
 from ..model.expressions import parse_expression
@@ -273,6 +273,14 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
         if round(steps) < 1 or abs(round(steps) * h - simulation.horizon) > 1e-9 * max(1.0, simulation.horizon):
             raise ConfigError(
                 f"{source}: [simulation] horizon {simulation.horizon:g} is not a positive multiple of h = {h:g}"
+            )
+        if simulation.integrator == "rk4":  # one sample's scalar RK4: steps × substeps
+            require_steps(
+                round(steps) * simulation.substeps,
+                f"{source}: [simulation] {round(steps)} steps × {simulation.substeps} RK4 substeps",
+                limit=MAX_RUN_SUBSTEPS,
+                what="RK4 substeps (MAX_RUN_SUBSTEPS)",
+                hint="use fewer substeps, a shorter horizon or a larger h",
             )
     state_units = tuple(sys_t.str_list("state_units", required=False, length=len(x))) or None
     input_units = tuple(sys_t.str_list("input_units", required=False, length=len(u))) or None

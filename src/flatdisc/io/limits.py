@@ -11,6 +11,9 @@ The cost models behind the limits (N samples, K = horizon/h steps, S RK4 substep
 - ``run`` and the tracking of ``plan``: one ``solve_ivp`` interval per step, about
   0.3 ms each, and the trajectory in memory and in trajectory.csv (≈ 600 bytes a step):
   K ≤ :data:`MAX_STEPS`.
+- ``run`` with the RK4 plant (``[simulation] plant = { method = "rk4", substeps = S }``,
+  also ``plan``'s validations): one sample's scalar RK4, about 1–2 µs per substep:
+  K·S ≤ :data:`MAX_RUN_SUBSTEPS`, S ≤ :data:`MAX_SUBSTEPS`.
 - ``sweep``: the batched controller and model per sample and step (≈ 1–4 µs) and the
   batched RK4 per substep (≈ 0.1 µs): N ≤ :data:`MAX_SAMPLES` (also the rows of an
   initial-states file; sweep.json holds one record per sample),
@@ -38,7 +41,8 @@ MAX_STEPS = 200_000  # run: ~1 min, ~0.9 GB, a 120 MB trajectory.csv on 2 cores
 MAX_SAMPLES = 100_000  # sweep: samples or initial-state rows (sweep.json ~60 MB)
 MAX_SAMPLE_STEPS = 20_000_000  # sweep: samples × steps (~80 s at 10⁵ × 200)
 MAX_RK4_SUBSTEPS = 1_000_000_000  # sweep: samples × steps × substeps (~2 min)
-MAX_SUBSTEPS = 10_000  # sweep --substeps
+MAX_SUBSTEPS = 10_000  # sweep --substeps; [simulation] plant = { method = "rk4", substeps }
+MAX_RUN_SUBSTEPS = 50_000_000  # run/plan with the RK4 plant: steps × substeps (~1–2 min of scalar RK4)
 MAX_COMPARE_STEPS = 150_000  # compare: steps of the finest level (seed, 10 levels: 102,400 steps, ~1 min)
 MAX_COMPARE_LEVELS = 10  # compare --levels
 MAX_STATES = 64  # n + r for symbolic verification (check of a 64-chain ~12 s, derived ~50 s)

@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 
 from ..errors import ConfigError, PlantError
 from ..model.system import ContinuousSystem
-from ..scheme.codegen import SCALAR_ERRORS, Program
+from ..scheme.codegen import NAMESPACE, SCALAR_ERRORS, Program
 
 BLOW_UP = 1e8
 _ONE_OK = np.ones(1, dtype=bool)  # ``ok`` of a batch of one sample that advanced (read-only)
@@ -121,7 +121,7 @@ class RK4Plant:
         self.batched = BatchedPlant(system, substeps=int(substeps))
         self.n, self.substeps = system.n, int(substeps)
         self._scalar = self.batched.f._scalar  # the vector field on floats (None: NumPy only)
-        self._step = _fused_step(system, self.batched.f.exprs) if self._scalar is not None else None
+        self._interval = _fused_interval(system, self.batched.f.exprs) if self._scalar is not None else None
 
     def info(self, h: float) -> dict:
         """The integrator's settings, as the sweep and ``summary.json`` report them."""
@@ -130,13 +130,11 @@ class RK4Plant:
     def _interval_scalar(self, x: list[float], u: list[float], h: float) -> list[float] | None:
         """``substeps`` RK4 steps on floats, or None where the scalar code cannot evaluate
         f (a domain error, a complex power): the NumPy path then yields NaN/inf."""
-        f, step, dt = self._scalar, self._step, h / self.substeps
+        f, dt = self._scalar, h / self.substeps
         half, sixth = 0.5 * dt, dt / 6.0
         try:
-            if step is not None:  # the arithmetic below, fused into one generated function
-                for _ in range(self.substeps):
-                    x = step(*x, *u, dt)
-                return _floats(x)
+            if self._interval is not None:  # the loop below, fused into one generated function
+                return _floats(self._interval(*x, *u, dt, self.substeps))
             for _ in range(self.substeps):
                 k1 = f(*x, *u)
                 k2 = f(*[a + half * b for a, b in zip(x, k1)], *u)
@@ -160,10 +158,11 @@ class RK4Plant:
             end = self._interval_scalar(x.tolist(), np.asarray(u, dtype=float).tolist(), h)
         if end is None:
             end, _ = self.batched.advance(x, np.asarray(u, dtype=float), h)
-        end = np.asarray(end, dtype=float)
-        if not np.isfinite(end).all() or np.abs(end).max() > BLOW_UP:
+            end = end.tolist()
+        # |c| ≤ 1e8 is False for NaN too
+        if not all(-BLOW_UP <= c <= BLOW_UP for c in end):
             raise PlantError("the plant state blew up (non-finite or larger than 1e8)", state=x)
-        return end
+        return np.array(end, dtype=float)
 
     def advance_batch(
         self, x: np.ndarray, u: np.ndarray, t0: float, h: float
@@ -215,36 +214,54 @@ def _floats(x: Sequence) -> list[float] | None:
     return None if any(type(c) is complex for c in x) else [float(c) for c in x]
 
 
-def _fused_step(system: ContinuousSystem, f: Sequence[sp.Expr]):
-    """One RK4 step (x, u, dt) ↦ x + dt/6 (k₁ + 2k₂ + 2k₃ + k₄) as one generated scalar
-    function: the four evaluations of the vector field f inline (straight-line code with
-    common subexpressions eliminated, as :class:`~flatdisc.scheme.codegen.VectorFunction`
-    writes it), the stage sums written in the order of :class:`RK4Plant` (the same
-    floating-point operations). None where the code cannot be generated."""
+def _fused_interval(system: ContinuousSystem, f: Sequence[sp.Expr]):
+    """``substeps`` RK4 steps (x, u, dt, substeps) ↦ x(t0 + substeps·dt) as one generated
+    scalar function: a loop over the substeps whose body is one step
+    x ← x + dt/6 (k₁ + 2k₂ + 2k₃ + k₄) with the four evaluations of the vector field f
+    inline (straight-line code with common subexpressions eliminated, as
+    :class:`~flatdisc.scheme.codegen.VectorFunction` writes it) and the stage sums written
+    in the order of :class:`RK4Plant`'s loop (the same floating-point operations).
+    None where the code cannot be generated."""
     xs, us = list(system.states), list(system.inputs)
     dt = sp.Dummy("dt")
     try:
-        prog = Program("_rk4_step", [*xs, *us, dt])
+        prog = Program("_rk4_interval", [*xs, *us, dt])
         X, DT = [prog.name_of(s) for s in xs], prog.name_of(dt)
         prog.text([], [f"_half = 0.5 * {DT}", f"_sixth = {DT} / 6.0"])
         ks: list[list[str]] = []
-        for j, (coef, at) in enumerate(((None, xs), ("_half", None), ("_half", None), (DT, None))):
-            if at is None:  # the stage's point x + coef·k_(j-1), written as text
+        for j, coef in enumerate((None, "_half", "_half", DT)):
+            at = xs
+            if coef is not None:  # the stage's point x + coef·k_(j-1), written as text
                 at = [sp.Dummy(f"s{j}_{i}") for i in range(len(xs))]
                 names = [prog.name_of(a) for a in at]
                 prog.text([], [f"{a} = {x} + {coef} * {k}" for a, x, k in zip(names, X, ks[-1], strict=True)])
             kj = [sp.Dummy(f"k{j}_{i}") for i in range(len(xs))]
             prog.assign(kj, [e.xreplace(dict(zip(xs, at, strict=True))) for e in f])
             ks.append([prog.name_of(k) for k in kj])
-        out = [f"_x{i}" for i in range(len(xs))]
+        # x_i ← x_i + dt/6 (…): each update reads only its own x_i and the stages
         prog.text(
             [],
             [
-                f"{o} = {x} + _sixth * ({k1} + 2.0 * {k2} + 2.0 * {k3} + {k4})"
-                for o, x, k1, k2, k3, k4 in zip(out, X, *ks, strict=True)
+                f"{x} = {x} + _sixth * ({k1} + 2.0 * {k2} + 2.0 * {k3} + {k4})"
+                for x, k1, k2, k3, k4 in zip(X, *ks, strict=True)
             ],
         )
-        return prog.compile("math", out)
+        # the one step as the body of a loop over the substeps (our own generated lines,
+        # free of user text: every name is one of the Program's safe locals)
+        head, *body, _ = prog.source("math", X).splitlines()
+        src = "\n".join(
+            [
+                head.replace("):", ", _substeps):"),
+                "    for _ in range(_substeps):",
+                *("    " + line for line in body),
+                f"    return ({', '.join(X)},)",
+            ]
+        )
+        namespace = dict(NAMESPACE)
+        exec(compile(src + "\n", "<flatdisc-rk4-interval>", "exec"), namespace)  # our own generated code
+        fn = namespace["_rk4_interval"]
+        fn.source = src
+        return fn
     except Exception:  # pragma: no cover - an expression the printer cannot write: the unfused steps
         return None
 
