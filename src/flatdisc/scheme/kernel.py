@@ -15,7 +15,7 @@ import sympy as sp
 
 from ..errors import InputError
 from .codegen import Program
-from .tolerances import DENOMINATOR_MIN, ROUND_TRIP_TOL
+from .tolerances import COND_MAX, DENOMINATOR_MIN, ROUND_TRIP_TOL
 
 if TYPE_CHECKING:
     from .coordinates import Coordinates
@@ -43,7 +43,9 @@ class StepKernel:
     acceptance test is that of :class:`PhiInverse` (discriminants ≥ 0, |denominators| >
     :data:`~.tolerances.DENOMINATOR_MIN`, round trip ‖Φ(ξ⁺) − w‖∞ ≤
     :data:`~.tolerances.ROUND_TRIP_TOL`·(1 + ‖w‖∞)); samples it rejects are recomputed by
-    :class:`PhiInverse` for their codes. With a Newton inverse only z ↦ w is fused.
+    :class:`PhiInverse` for their codes. With a Newton inverse z ↦ w is fused, and the
+    whole Newton step is :attr:`newton` (a :class:`NewtonKernel`, None where it cannot be
+    built).
     """
 
     def __init__(self, coords: Coordinates, A_h: np.ndarray, B_h: np.ndarray, v: Sequence[sp.Symbol]) -> None:
@@ -65,7 +67,12 @@ class StepKernel:
         wn = [f"_w{i}" for i in range(n)]
         self._linear = prog.compile("numpy", wn)
         self._linear_point = prog.compile("math", wn)
+        self.newton: NewtonKernel | None = None
         if not self.closed:
+            try:
+                self.newton = NewtonKernel(coords, np.asarray(A_h, dtype=float), np.asarray(B_h, dtype=float))
+            except Exception:  # no fused Newton kernel (e.g. DΦ singular at the reference points):
+                self.newton = None  # the step takes PhiInverse's Newton iteration
             return
         cf = coords.inverse.closed_form
         to_w = dict(zip(coords.z_syms, ws, strict=True))
@@ -164,3 +171,472 @@ class StepKernel:
     def linear(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
         """w = A_h Φ(ξ) + B_h v for a batch (or one point)."""
         return self._stacked(*self._evaluate(self._linear, xi, v))
+
+
+# ---- the fused Newton step -------------------------------------------------------------
+COND_SAFE = COND_MAX * 1e-4
+"""The fused Newton kernel decides only where its κ₁(DΦ) ≤ this (10⁴ below the rule's
+:data:`~.tolerances.COND_MAX`, far beyond the rounding of its elimination); anything else
+goes to :class:`PhiInverse`, which decides by the rule itself."""
+
+
+class _Elimination:
+    """Straight-line Gauss–Jordan inversion of an n×n matrix with a known sparsity
+    pattern and a static pivot sequence, chosen once, numerically, at a reference matrix
+    J₀ by a threshold Markowitz rule (the sparsest pivot within 10× of its column's
+    largest entry). The row operations E give E J = P, a permutation with P[r, c] = 1 for
+    each pivot (r, c), so J⁻¹ = Pᵀ E: row c of J⁻¹ is row r of E. Structural zeros are
+    skipped; the lines are plain arithmetic, the same for NumPy columns and for floats. A
+    small pivot shows as a large (or non-finite) κ₁, which the callers refuse
+    (:data:`COND_SAFE`).
+
+    ``pattern`` maps (i, j) to the name of the entry J[i, j] (structural nonzeros only);
+    :attr:`inverse` maps (i, j) to the name of (J⁻¹)[i, j] (its structural nonzeros).
+    """
+
+    def __init__(self, pattern: dict[tuple[int, int], str], J0: np.ndarray, n: int) -> None:
+        M: dict[tuple[int, int], str] = dict(pattern)
+        E: dict[tuple[int, int], str] = {(i, i): "1.0" for i in range(n)}
+        V = np.array(J0, dtype=float)
+        lines: list[str] = []
+        count = 0
+
+        def fresh() -> str:
+            nonlocal count
+            count += 1
+            return f"_e{count}"
+
+        def update(D: dict[tuple[int, int], str], i: int, k: int, f: str, rk: str) -> None:
+            name, old = fresh(), D.get((i, k))
+            lines.append(f"{name} = {old} - {f}*{rk}" if old else f"{name} = -{f}*{rk}")
+            D[(i, k)] = name
+
+        free = set(range(n))  # columns not yet pivoted
+        done: set[int] = set()  # rows pivoted
+        pivots: list[tuple[int, int]] = []
+        for _ in range(n):
+            best = None
+            for c in sorted(free):
+                col = [r for r in range(n) if r not in done and (r, c) in M]
+                big = max((abs(V[r, c]) for r in col), default=0.0)
+                if not big > 0.0:
+                    continue
+                nc = sum(1 for r in range(n) if (r, c) in M)
+                for r in col:
+                    if abs(V[r, c]) >= 0.1 * big:
+                        nr = sum(1 for k in free if (r, k) in M)
+                        key = ((nr - 1) * (nc - 1), -abs(V[r, c]), r, c)
+                        if best is None or key < best:
+                            best = key
+            if best is None:
+                raise ValueError("singular reference Jacobian")
+            r, c = best[2], best[3]
+            piv = fresh()
+            lines.append(f"{piv} = 1.0/{M.pop((r, c))}")
+            pv = V[r, c]
+            left = [k for k in sorted(free) if k != c and (r, k) in M]
+            right = [k for k in range(n) if (r, k) in E]
+            for k in left:
+                name = fresh()
+                lines.append(f"{name} = {M[(r, k)]}*{piv}")
+                M[(r, k)] = name
+                V[r, k] /= pv
+            for k in right:
+                name = fresh()
+                lines.append(f"{name} = {piv}" if E[(r, k)] == "1.0" else f"{name} = {E[(r, k)]}*{piv}")
+                E[(r, k)] = name
+            for i in range(n):
+                if i == r or (i, c) not in M:
+                    continue
+                f, fv = M.pop((i, c)), V[i, c]
+                for k in left:
+                    update(M, i, k, f, M[(r, k)])
+                    V[i, k] -= fv * V[r, k]
+                for k in right:
+                    update(E, i, k, f, E[(r, k)])
+            free.discard(c)
+            done.add(r)
+            pivots.append((r, c))
+        self.lines = lines
+        self.inverse = {(c, k): E[(r, k)] for r, c in pivots for k in range(n) if (r, k) in E}
+
+
+def _max_text(items: Sequence[str], backend: str) -> str:
+    """max of the items: ``max(…)`` on floats, nested ``numpy.maximum`` (which propagates
+    NaN) on columns."""
+    if len(items) == 1:
+        return items[0]
+    if backend == "math":
+        return f"max({', '.join(items)})"
+    out = items[0]
+    for it in items[1:]:
+        out = f"numpy.maximum({out}, {it})"
+    return out
+
+
+def _sum_text(terms: Sequence[str]) -> str:
+    return " + ".join(terms) if terms else "0.0"
+
+
+class NewtonKernel:
+    """The fused Newton step of the lifted scheme for one pair (A_h, B_h) and a Newton Φ⁻¹:
+
+        z = Φ(ξ);  w = A_h z + B_h v;  ξ⁺ = Φ⁻¹(w) by damped Newton from the guess ξ
+
+    with the rule of :mod:`flatdisc.scheme.tolerances` (tolerance, Armijo line search,
+    stall acceptance, polishing), generated once: Φ and DΦ as one straight-line block
+    with common subexpressions shared (the part Φ needs runs at every trial point, the
+    rest only where DΦ is needed at an accepted iterate), DΦ⁻¹ by a straight-line sparse
+    Gauss–Jordan elimination (:class:`_Elimination`), and κ₁(DΦ) = ‖DΦ‖₁‖DΦ⁻¹‖₁ from its
+    entries. One point runs as one generated float function (the whole iteration, no
+    NumPy call); a batch runs the same iteration on NumPy columns with a per-sample mask.
+
+    The kernel decides only the samples that converge with κ₁ ≤ :data:`COND_SAFE` at
+    every iterate and without a domain error or a non-finite value; it rejects all
+    others (None for a point, ``ok`` False in a batch), and the caller solves those with
+    :class:`~flatdisc.scheme.inverse.PhiInverse`, which gives them their codes. Results
+    of accepted samples equal PhiInverse's to rounding (the elimination and the order of
+    the sums of DΦ⁻¹r differ from LAPACK's).
+    """
+
+    chunk = 4096  # samples per batched iteration (independent samples: results do not depend on it)
+
+    def __init__(self, coords: Coordinates, A_h: np.ndarray, B_h: np.ndarray) -> None:
+        from .codegen import PRINTERS, straight_line
+        from .tolerances import ARMIJO, LINE_SEARCH_HALVINGS, POLISH_STEPS, STALL_FACTOR
+
+        inv = coords.inverse
+        n, m = coords.n, B_h.shape[1]
+        self.n, self.m = n, m
+        P = [sp.Symbol(f"_p{i}") for i in range(n)]
+        sub = dict(zip(coords.xi, P, strict=True))
+        phi = [sp.sympify(e).xreplace(sub) for e in coords.phi_fn.exprs]
+        jac = [sp.sympify(e).xreplace(sub) for e in coords.jac_fn.exprs]
+        if len(jac) != n * n or not all(e.free_symbols <= set(P) for e in (*phi, *jac)):
+            raise ValueError("Φ or DΦ depends on symbols other than ξ")
+        nz = [k for k, e in enumerate(jac) if e != 0]
+        repl, outs = straight_line([*phi, *(jac[k] for k in nz)], sp.numbered_symbols("_t"))
+        need = set().union(*(e.free_symbols for e in outs[:n]))
+        for sym, e in reversed(repl):
+            if sym in need:
+                need |= e.free_symbols
+        # the temporaries of Φ's part that DΦ's part reads: carried from a trial point
+        # to the direction at that point in the batched iteration (no recomputation)
+        used = set().union(*(e.free_symbols for _, e in repl if _ not in need), *(e.free_symbols for e in outs[n:]))
+        carry = [str(s) for s, _ in repl if s in need and s in used]
+        self._ncarry = len(carry)
+        J0 = self._reference_jacobian(coords)
+        elim = _Elimination({(k // n, k % n): f"_j{k}" for k in nz}, J0, n)
+        qn = sorted(elim.inverse)
+        q = {ij: f"_q{ij[0]}_{ij[1]}" for ij in qn}
+        self._nq = len(qn)
+        tol, maxiter = float(inv.tol), int(inv.maxiter)
+
+        def blocks(backend: str) -> tuple[list[str], list[str], list[str]]:
+            pr = PRINTERS[backend]({"fully_qualified_modules": True, "inline": True, "allow_unknown_functions": False})
+            phi_l = [f"{s} = {pr.doprint(e)}" for s, e in repl if s in need]
+            phi_l += [f"_f{i} = {pr.doprint(outs[i])}" for i in range(n)]
+            jac_l = [f"{s} = {pr.doprint(e)}" for s, e in repl if s not in need]
+            jac_l += [f"_j{k} = {pr.doprint(e)}" for k, e in zip(nz, outs[n:], strict=True)]
+            absf = "abs" if backend == "math" else "numpy.abs"
+            cj = [_sum_text([f"{absf}(_j{i * n + j})" for i in range(n) if i * n + j in set(nz)]) for j in range(n)]
+            cq = [_sum_text([f"{absf}({q[(i, j)]})" for i in range(n) if (i, j) in q]) for j in range(n)]
+            inv_l = list(elim.lines) + [f"{q[ij]} = {elim.inverse[ij]}" for ij in qn]
+            inv_l += [f"_cj{j} = {c}" for j, c in enumerate(cj)] + [f"_cq{j} = {c}" for j, c in enumerate(cq)]
+            inv_l += [
+                f"_chk = {_sum_text([f'_cj{j}' for j in range(n)] + [f'_cq{j}' for j in range(n)])}",
+                f"_kappa = ({_max_text([f'_cj{j}' for j in range(n)], backend)})"
+                f"*({_max_text([f'_cq{j}' for j in range(n)], backend)})",
+            ]
+            return phi_l, jac_l, inv_l
+
+        def direction(r: str, d: str) -> list[str]:
+            return [f"{d}{i} = {_sum_text([f'{q[(i, k)]}*{r}{k}' for k in range(n) if (i, k) in q])}" for i in range(n)]
+
+        a = [f"_a{i}" for i in range(n)]
+        b = [f"_b{j}" for j in range(m)]
+        lin = linear_text(A_h, B_h, [f"_f{i}" for i in range(n)], b)
+        safe = repr(COND_SAFE)
+
+        # -- one point: the whole iteration in one float function ----------------------
+        phi_l, jac_l, inv_l = blocks("math")
+        X = ", ".join(f"_x{i}" for i in range(n))
+        Pn = ", ".join(f"_p{i}" for i in range(n))
+        R = ", ".join(f"_r{i}" for i in range(n))
+        S = ", ".join(f"_s{i}" for i in range(n))
+
+        def ind(lines: list[str], k: int) -> list[str]:
+            return [" " * (4 * k) + ln for ln in lines]
+
+        def residual(target: str) -> list[str]:
+            return [
+                *(f"{target}{i} = _f{i} - _w{i}" for i in range(n)),
+                f"_tn = {_max_text([f'abs({target}{i})' for i in range(n)], 'math')}",
+                f"_fin = {_sum_text([f'{target}{i}' for i in range(n)])}",
+            ]
+
+        one = ", " if n == 1 else ""
+        src = [f"def _newton_point({', '.join(a + b)}):"]
+        src += ind([f"{Pn}{one} = {', '.join(a)}{one}", *phi_l], 1)
+        src += ind([f"_w{i} = {row}" for i, row in enumerate(lin)], 1)
+        src += ind(
+            [
+                f"_tol = {tol!r}*(1.0 + {_max_text([f'abs(_w{i})' for i in range(n)], 'math')})",
+                *residual("_r"),
+                "if not _fin - _fin == 0.0:",
+                "    return None",
+                "_norm = _tn",
+                f"{X}{one} = {Pn}{one}",
+                "_have = False",
+                f"for _it in range({maxiter}):",
+                "    if _norm <= _tol:",
+                "        break",
+                *ind(jac_l + inv_l, 1),
+                f"    if not (_chk - _chk == 0.0 and _kappa <= {safe}):",
+                "        return None",
+                "    _have = True",
+                *ind(direction("_r", "_d"), 1),
+                "    _t = 1.0",
+                f"    for _ls in range({LINE_SEARCH_HALVINGS}):",
+                *ind([f"_p{i} = _x{i} - _t*_d{i}" for i in range(n)], 2),
+                *ind(phi_l, 2),
+                *ind(residual("_s"), 2),
+                "        if not _fin - _fin == 0.0:",
+                "            return None",
+                f"        if _tn < (1 - {ARMIJO!r}*_t)*_norm:",
+                f"            {X}{one} = {Pn}{one}",
+                f"            {R}{one} = {S}{one}",
+                "            _norm = _tn",
+                "            break",
+                "        _t /= 2",
+                "    else:",
+                f"        if not _norm <= _tol*{STALL_FACTOR!r}:",
+                "            return None",
+                "        break",
+                "else:",
+                "    return None",
+                "if not _have and _norm > 0.0:",
+                *ind(jac_l + inv_l, 1),
+                f"    if not (_chk - _chk == 0.0 and _kappa <= {safe}):",
+                "        return None",
+                "    _have = True",
+                "if _have:",
+                f"    for _ps in range({POLISH_STEPS}):",
+                "        if not _norm > 0.0:",
+                "            break",
+                *ind(direction("_r", "_d"), 2),
+                *ind([f"_p{i} = _x{i} - _d{i}" for i in range(n)], 2),
+                *ind(phi_l, 2),
+                *ind(residual("_s"), 2),
+                "        if not (_fin - _fin == 0.0 and _tn < _norm):",
+                "            break",
+                f"        {X}{one} = {Pn}{one}",
+                f"        {R}{one} = {S}{one}",
+                "        _norm = _tn",
+                f"return ({X}{one})",
+            ],
+            1,
+        )
+        self.point_source = "\n".join(src) + "\n"
+        self._point = self._exec(self.point_source, "_newton_point")
+
+        # -- a batch: generated column functions, the iteration's loop in NumPy ---------
+        phi_l, jac_l, inv_l = blocks("numpy")
+        ps = [f"_p{i}" for i in range(n)]
+        ws = [f"_w{i}" for i in range(n)]
+        rs = [f"_r{i}" for i in range(n)]
+        cy = ", ".join(carry)
+        cyc = f"{cy}, " if carry else ""
+        start = [f"def _start({', '.join(ps + b)}):", *ind(phi_l, 1)]
+        start += ind([f"_w{i} = {row}" for i, row in enumerate(lin)], 1)
+        start += ind([f"return ({', '.join(ws + [f'_f{i} - _w{i}' for i in range(n)])}, {cyc})"], 1)
+        trial = [f"def _trial({', '.join(ps + ws)}):", *ind(phi_l, 1)]
+        trial += ind(
+            [
+                *(f"_s{i} = _f{i} - _w{i}" for i in range(n)),
+                f"return ({S}, {cyc}{_max_text([f'numpy.abs(_s{i})' for i in range(n)], 'numpy')})",
+            ],
+            1,
+        )
+        dirn = [f"def _direction({', '.join(ps + carry + rs)}):", *ind(jac_l + inv_l, 1)]
+        dirn += ind(direction("_r", "_d"), 1)
+        dirn += ind(
+            [
+                f"_good = (_chk - _chk == 0.0) & (_kappa <= {safe})",
+                f"return ({', '.join([f'_d{i}' for i in range(n)] + [q[ij] for ij in qn])}, _good)",
+            ],
+            1,
+        )
+        apply = [f"def _apply({', '.join([q[ij] for ij in qn] + rs)}):", *ind(direction("_r", "_d"), 1)]
+        apply += ind([f"return ({', '.join(f'_d{i}' for i in range(n))},)"], 1)
+        self.batch_source = "\n".join(start + trial + dirn + apply) + "\n"
+        ns: dict = {}
+        exec(compile(self.batch_source, "<flatdisc-newton-batch>", "exec"), self._namespace(ns))
+        self._start, self._trial, self._direction, self._apply = (
+            ns["_start"],
+            ns["_trial"],
+            ns["_direction"],
+            ns["_apply"],
+        )
+        self._tol, self._maxiter = tol, maxiter
+        self._armijo, self._halvings, self._polish, self._stall = (
+            ARMIJO,
+            LINE_SEARCH_HALVINGS,
+            POLISH_STEPS,
+            STALL_FACTOR,
+        )
+
+    @staticmethod
+    def _namespace(ns: dict) -> dict:
+        from .codegen import NAMESPACE
+
+        ns.update(NAMESPACE)
+        return ns
+
+    def _exec(self, src: str, name: str):
+        ns: dict = {}
+        exec(compile(src, f"<flatdisc-{name}>", "exec"), self._namespace(ns))  # our own generated code
+        return ns[name]
+
+    @staticmethod
+    def _reference_jacobian(coords: Coordinates) -> np.ndarray:
+        """DΦ at the operating point (else at a fixed generic point), for the pivot order."""
+        n = coords.n
+        points = [] if coords.operating_point is None else [np.array(coords.operating_point, dtype=float)]
+        points.append(0.3 + 0.1 * np.arange(n))
+        for p in points:
+            J = coords.jacobian(p)
+            if np.isfinite(J).all() and abs(np.linalg.det(J)) > 0.0:
+                return J
+        raise ValueError("no regular reference Jacobian")
+
+    def point(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray | None:
+        """ξ⁺ at one point (1-D float arrays), or None where the kernel does not decide."""
+        if not (
+            isinstance(xi, np.ndarray)
+            and isinstance(v, np.ndarray)
+            and xi.shape == (self.n,)
+            and v.shape == (self.m,)
+            and xi.dtype == np.float64
+            and v.dtype == np.float64
+        ):
+            return None
+        try:
+            out = self._point(*xi.tolist(), *v.tolist())
+        except (ValueError, ZeroDivisionError, OverflowError, TypeError):
+            return None
+        if out is None:
+            return None
+        return np.array(out, dtype=float)
+
+    def batch(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ξ⁺, ok) for a batch (broadcast batch shapes); samples with ok False hold NaN
+        and are for :class:`PhiInverse` to decide."""
+        xi = np.asarray(xi, dtype=float)
+        v = np.asarray(v, dtype=float)
+        batch = np.broadcast_shapes(xi.shape[:-1], v.shape[:-1])
+        n = self.n
+        X = np.array(np.broadcast_to(xi, batch + (n,)).reshape(-1, n).T)
+        Vc = np.broadcast_to(v, batch + (self.m,)).reshape(-1, self.m).T
+        N = X.shape[1]
+        ok = np.empty(N, dtype=bool)
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            for s in range(0, N, self.chunk):  # chunks: the working columns stay in cache
+                e = min(N, s + self.chunk)
+                X[:, s:e], ok[s:e] = self._iterate(X[:, s:e].copy(), np.ascontiguousarray(Vc[:, s:e]), e - s)
+        return X.T.reshape(batch + (n,)), ok.reshape(batch)
+
+    @staticmethod
+    def _columns(values, count: int) -> np.ndarray:
+        """Generated outputs (arrays or constants) stacked as rows of a (k, count) array."""
+        out = np.empty((len(values), count))
+        for i, c in enumerate(values):
+            out[i] = c
+        return out
+
+    def _iterate(self, X: np.ndarray, Vc: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+        """The batched iteration on columns X (n, N), in place; (X, ok)."""
+        n, nq = self.n, self._nq
+        o = self._start(*X, *Vc)
+        W = self._columns(o[:n], N)
+        R = self._columns(o[n : 2 * n], N)
+        C = self._columns(o[2 * n :], N)  # Φ's temporaries that DΦ reads, at X
+        tol = self._tol * (1.0 + np.abs(W).max(axis=0))
+        norm = np.abs(R).max(axis=0)
+        ok = np.zeros(N, dtype=bool)
+        failed = np.zeros(N, dtype=bool)  # rejected: for PhiInverse
+        Q = np.full((nq, N), np.nan)
+        have = np.zeros(N, dtype=bool)
+        for _ in range(self._maxiter):
+            ok |= (norm <= tol) & ~failed
+            idx = np.flatnonzero(~ok & ~failed)
+            if idx.size == 0:
+                break
+            full = idx.size == N
+            sel = slice(None) if full else idx
+            o = self._direction(*X[:, sel], *C[:, sel], *R[:, sel])
+            good = np.broadcast_to(o[-1], (idx.size,))
+            D = self._columns(o[:n], idx.size)
+            Qi = self._columns(o[n:-1], idx.size)
+            if not good.all():
+                failed[idx[~good]] = True
+                idx, D, Qi, full = idx[good], D[:, good], Qi[:, good], False
+                sel = idx
+                if idx.size == 0:
+                    continue
+            Q[:, sel] = Qi
+            have[sel] = True
+            Xi, Wi, Ni = X[:, sel], W[:, sel], norm[sel]
+            t = np.ones(idx.size)
+            pending = np.ones(idx.size, dtype=bool)
+            newX, newR, newC, newN = Xi.copy(), R[:, sel].copy(), C[:, sel].copy(), Ni.copy()
+            for _ls in range(self._halvings):
+                p = np.flatnonzero(pending)
+                if p.size == 0:
+                    break
+                every = p.size == idx.size
+                trial = Xi - t * D if every else Xi[:, p] - t[p] * D[:, p]
+                o = self._trial(*trial, *(Wi if every else Wi[:, p]))
+                tn = np.broadcast_to(o[-1], (p.size,))
+                accept = np.isfinite(tn) & (tn < (1 - self._armijo * t[p]) * Ni[p])
+                if every and accept.all():
+                    newX, newN = trial, np.array(tn)
+                    newR, newC = self._columns(o[:n], p.size), self._columns(o[n:-1], p.size)
+                    pending[:] = False
+                    break
+                a = p[accept]
+                newX[:, a], newN[a] = trial[:, accept], tn[accept]
+                newR[:, a] = self._columns(o[:n], p.size)[:, accept]
+                newC[:, a] = self._columns(o[n:-1], p.size)[:, accept]
+                pending[a] = False
+                t[p[~accept]] /= 2
+            if pending.any():
+                stuck = pending & ~(Ni <= tol[sel] * self._stall)
+                failed[idx[stuck]] = True
+                ok[idx[pending & ~stuck]] = True
+            X[:, sel], R[:, sel], C[:, sel], norm[sel] = newX, newR, newC, newN
+        ok &= ~failed
+        # polishing, as PhiInverse._polish
+        idx = np.flatnonzero(ok & (norm > 0.0))
+        fresh = idx[~have[idx]]
+        if fresh.size:
+            o = self._direction(*X[:, fresh], *C[:, fresh], *R[:, fresh])
+            good = np.broadcast_to(o[-1], (fresh.size,))
+            Q[:, fresh] = self._columns(o[n:-1], fresh.size)
+            ok[fresh[~good]] = False
+            idx = idx[ok[idx]]
+        for _ in range(self._polish):
+            if idx.size == 0:
+                break
+            full = idx.size == N
+            sel = slice(None) if full else idx
+            D = self._columns(self._apply(*Q[:, sel], *R[:, sel]), idx.size)
+            trial = X[:, sel] - D
+            o = self._trial(*trial, *W[:, sel])
+            tn = np.broadcast_to(o[-1], (idx.size,))
+            better = np.isfinite(tn) & (tn < norm[sel])
+            a = idx[better]
+            X[:, a], R[:, a], norm[a] = trial[:, better], self._columns(o[:n], idx.size)[:, better], tn[better]
+            idx = a[norm[a] > 0.0]
+        X[:, ~ok] = np.nan
+        return X, ok

@@ -76,7 +76,7 @@ class LiftedScheme:
 
     def _closed_subset(self, xi: np.ndarray, v: np.ndarray, bad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(ξ, A_hΦ(ξ) + B_hv) of the samples ``bad`` through the reference path, where
-        the fused closed-form kernel rejected them."""
+        the fused kernel (closed form or Newton) rejected them."""
         xb = np.broadcast_to(xi, bad.shape + (self.n_xi,))[bad]
         vb = np.broadcast_to(v, bad.shape + (self.n_v,))[bad]
         return xb, self.linear.step(self.coords.phi(xb), vb)
@@ -92,11 +92,30 @@ class LiftedScheme:
         v = np.asarray(v, dtype=float)
         kern = self.kernel()
         if not kern.closed:
-            return self.inverse.solve(self._linear(kern, xi, v), xi)
+            return self._newton_masked(kern, xi, v)
         out, ok = kern.batch(xi, v)
         code = codes(ok.shape)
         if not ok.all():
             # the failed samples again through the reference path, for their codes
+            bad = ~ok
+            xb, z_next = self._closed_subset(xi, v, bad)
+            out[bad], ok[bad], code[bad] = self.inverse.solve(z_next, xb)
+        return out, ok, code
+
+    def _newton_masked(self, kern: StepKernel, xi: np.ndarray, v: np.ndarray):
+        """(F_h(ξ, v), ok, code) with a Newton Φ⁻¹: the fused Newton kernel, and
+        :class:`PhiInverse` (guess ξ) for the samples the kernel leaves undecided."""
+        fused = kern.newton
+        if fused is None:
+            return self.inverse.solve(self._linear(kern, xi, v), xi)
+        if xi.ndim == 1 and v.ndim == 1:
+            fast = fused.point(xi, v)
+            if fast is not None:
+                return fast, np.array(True), codes(())
+            return self.inverse.solve(self._linear(kern, xi, v), xi)
+        out, ok = fused.batch(xi, v)
+        code = codes(ok.shape)
+        if not ok.all():
             bad = ~ok
             xb, z_next = self._closed_subset(xi, v, bad)
             out[bad], ok[bad], code[bad] = self.inverse.solve(z_next, xb)
@@ -121,10 +140,9 @@ class LiftedScheme:
     def step(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray:
         """ξ⁺ = F_h(ξ, v); :class:`ChartError` (with its code) if a sample leaves the chart."""
         kern = self.kernel()
-        if kern.closed:
-            fast = kern.point(xi, v)
-            if fast is not None:
-                return fast
+        fast = kern.point(xi, v) if kern.closed else None if kern.newton is None else kern.newton.point(xi, v)
+        if fast is not None:
+            return fast
         out, ok, code = self.step_masked(xi, v)
         if not ok.all():
             reason = self.reasons(code, xi, v)
