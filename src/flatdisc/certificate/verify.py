@@ -154,9 +154,19 @@ def _check_shapes(system: ContinuousSystem, cert: Certificate) -> None:
 
 
 def extended_vector_field(system: ContinuousSystem, cert: Certificate) -> tuple[sp.Expr, ...]:
-    """F(ξ, v) = (f(x, ψ(x, y, v)), g(x, y, v))."""
+    """F(ξ, v) = (f(x, ψ(x, y, v)), g(x, y, v)).
+
+    Each f_i is given only the inputs that occur in it (a component without inputs is
+    kept as it is: SymPy's simultaneous ``subs`` would walk its whole tree comparing every
+    node with each input, which for long chains costs more than all the rest)."""
     subs = dict(zip(system.inputs, cert.feedback, strict=True))
-    return tuple(f.subs(subs, simultaneous=True) for f in system.dynamics) + tuple(cert.compensator_dynamics)
+
+    def applied(f: sp.Expr) -> sp.Expr:
+        free = f.free_symbols
+        used = {u: psi for u, psi in subs.items() if u in free}
+        return f.subs(used, simultaneous=True) if used else f
+
+    return tuple(applied(f) for f in system.dynamics) + tuple(cert.compensator_dynamics)
 
 
 def _method(methods: list[str]) -> str:
@@ -295,15 +305,19 @@ def _solve_transposed(D0: sp.Matrix, J0: sp.Matrix) -> sp.Matrix:
     """X = J0·D0⁻¹ (X·D0 = J0), each entry cancelled; D0 singular raises.
 
     Where every entry is rational (the usual case: the states at a rational point of the
-    variety, the parameters at rational values) the system is solved over ℚ with
-    :class:`DomainMatrix` (fraction-free arithmetic on Python rationals, O(n³) integer
-    operations instead of O(n³) SymPy expression operations); the solution of a regular
-    linear system is unique, so it is the same matrix as SymPy's ``LUsolve`` gives. Other
-    entries (constants such as √2, parameters kept as symbols) use ``LUsolve``."""
+    variety, the parameters at rational values) the system D0ᵀ·Xᵀ = J0ᵀ is solved over ℚ
+    as the reduced row echelon form of the sparse :class:`DomainMatrix` [D0ᵀ | J0ᵀ]
+    (arithmetic on Python rationals, touching only the non-zero entries: DΦ of a chain
+    is banded); D0 is regular exactly when the first n pivots are the first n columns,
+    and then Xᵀ is the right block. The solution of a regular linear system is unique, so
+    it is the same matrix as SymPy's ``LUsolve`` gives. Other entries (constants such as
+    √2, parameters kept as symbols) use ``LUsolve``."""
     if all(c.is_Rational for c in D0) and all(c.is_Rational for c in J0):
-        Dd = DomainMatrix.from_Matrix(D0.T).convert_to(QQ)
-        Jd = DomainMatrix.from_Matrix(J0.T).convert_to(QQ)
-        return Dd.lu_solve(Jd).to_Matrix().T
+        n = D0.rows
+        reduced, pivots = DomainMatrix.from_Matrix(D0.T.row_join(J0.T)).convert_to(QQ).rref()
+        if tuple(pivots[:n]) != tuple(range(n)):
+            raise DMNonInvertibleMatrixError("DΦ is singular at this point")
+        return reduced[:, n:].to_Matrix().T
     sol = D0.T.LUsolve(J0.T).T
     return sol.applyfunc(lambda c: sp.cancel(sp.together(c)))
 

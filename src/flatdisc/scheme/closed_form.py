@@ -271,7 +271,9 @@ def solve_closed_form(
                 best, best_num, best_guards = sol, num, branch_guards
             break
         try:
-            values = [complex(sol[x].subs(_restricted(sol[x], point_z))) for x in xi]
+            # numbers for numbers (xreplace: the same values as subs, to rounding, without
+            # subs' per-node matching, which cost O(n²) at n = 64)
+            values = [complex(sol[x].xreplace(point_z)) for x in xi]
         except (TypeError, ZeroDivisionError):
             continue
         err = max(abs(val - point_xi[x]) for val, x in zip(values, xi, strict=True))
