@@ -66,7 +66,7 @@ def test_run_figure_title_and_one_axis_per_unit_group(seed_problem, monkeypatch,
 
     captured = {}
 
-    def capture(draw, *, figsize, dpi=200, rc=None):
+    def capture(draw, *, figsize, dpi=200, rc=None, layout=None):
         fig = Figure(figsize=figsize, layout="constrained")
         FigureCanvasAgg(fig)
         draw(fig)

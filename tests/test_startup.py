@@ -73,3 +73,27 @@ def test_from_imports_and_unknown_names():
         flatdisc.no_such_name  # noqa: B018
     with pytest.raises(AttributeError):
         flatdisc.api.no_such_name  # noqa: B018
+
+
+def test_the_fixed_layout_of_the_run_figure_keeps_its_texts_apart():
+    """The run figure is laid out without constrained layout (faster to draw): its y axes
+    (tick labels and labels, measured) stay inside the figure and off the other panels,
+    and no two titles overlap. The unicycle has two unit groups of states and a twin
+    input axis (a label on the right)."""
+    fig = flatdisc.run(flatdisc.cli.bundled_example("unicycle"), progress=False).plot()
+    assert fig.get_layout_engine() is None
+    renderer = fig.canvas.get_renderer()
+    width, height = fig.bbox.width, fig.bbox.height
+    frames = [(ax, ax.get_window_extent(renderer)) for ax in fig.axes]
+    assert any(ax.yaxis.get_label_position() == "right" for ax in fig.axes)
+    for ax, frame in frames:
+        box = ax.yaxis.get_tightbbox(renderer)
+        assert 0 <= box.x0 and box.x1 <= width and 0 <= box.y0 and box.y1 <= height
+        for other, other_frame in frames:
+            if other_frame.bounds != frame.bounds:  # a twin shares its frame
+                assert not box.overlaps(other_frame), (ax.get_ylabel(), other.get_title())
+    titles = [ax.title.get_window_extent(renderer) for ax in fig.axes if ax.get_title()]
+    titles.append(fig._suptitle.get_window_extent(renderer))
+    for i, a in enumerate(titles):
+        assert 0 <= a.x0 and a.x1 <= width and a.y1 <= height
+        assert not any(a.overlaps(b) for b in titles[i + 1 :])

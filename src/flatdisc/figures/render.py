@@ -11,6 +11,7 @@ import re
 import sys
 import warnings
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -28,13 +29,80 @@ PAPER_RC: dict[str, Any] = {
 }
 
 
-def _filled(draw: Callable[[Figure], None], figsize: tuple[float, float]) -> Figure:
+@dataclass(frozen=True)
+class FixedLayout:
+    """A figure's layout without matplotlib's constrained layout (which measures every
+    text, titles and legends included, several times: about a third of a run figure's
+    rendering time). The vertical margins and gaps are fixed, in inches: each panel has
+    one title line above it and one line of tick labels and an axis label below it, at
+    most. The horizontal ones are measured once: only the y axes (their tick labels and
+    labels, which vary with the data and the units) are measured, and the margin left
+    of a column (right of the last one) is what they need plus the padding given here.
+
+    ``grid``: the (rows, columns) of the figure's top-level grid, for the gaps."""
+
+    left: float
+    right: float
+    bottom: float
+    top: float
+    wspace: float
+    hspace: float
+    grid: tuple[int, int] = (1, 1)
+
+    def _panel(self, total: float, margins: float, gap: float, count: int) -> float:
+        return (total - margins - (count - 1) * gap) / count
+
+    def stacked_hspace(self, rows: int, gap: float, height: float) -> float:
+        """The ``hspace`` of ``rows`` panels stacked over the full height between the
+        margins of a figure ``height`` inches tall, ``gap`` inches apart (for a sub-grid,
+        whose ``hspace`` is relative to its own panels)."""
+        return gap / self._panel(height, self.top + self.bottom, gap, rows)
+
+    def apply(self, fig: Figure) -> None:
+        """Lay ``fig`` out: the vertical margins, then the horizontal ones from one
+        measurement of the y axes."""
+        w, h = fig.get_size_inches()
+        rows, cols = self.grid
+        bottom, top = self.bottom / h, 1 - self.top / h
+        fig.subplots_adjust(
+            bottom=bottom, top=top, hspace=self.hspace / self._panel(h, self.top + self.bottom, self.hspace, rows)
+        )
+        renderer = fig.canvas.get_renderer()
+        left_need = [0.0] * cols  # inches the y axes of column j need left of it
+        right_need = [0.0] * cols
+        for ax in fig.axes:
+            spec = ax.get_subplotspec()
+            box = ax.yaxis.get_tightbbox(renderer)
+            if spec is None or box is None:
+                continue
+            span = spec.get_topmost_subplotspec().colspan
+            frame = ax.get_window_extent(renderer)
+            left_need[span.start] = max(left_need[span.start], (frame.x0 - box.x0) / fig.dpi)
+            right_need[span.stop - 1] = max(right_need[span.stop - 1], (box.x1 - frame.x1) / fig.dpi)
+        margin_left = left_need[0] + self.left
+        margin_right = right_need[-1] + self.right
+        gap = max((right_need[j] + left_need[j + 1] for j in range(cols - 1)), default=0.0) + self.wspace
+        fig.subplots_adjust(
+            left=margin_left / w,
+            right=1 - margin_right / w,
+            wspace=gap / self._panel(w, margin_left + margin_right, gap, cols),
+        )
+
+
+def _filled(
+    draw: Callable[[Figure], None], figsize: tuple[float, float], layout: FixedLayout | None, dpi: float | None = None
+) -> Figure:
+    """A figure ``draw`` filled and laid out. ``dpi``: the resolution it will be saved at,
+    so that the texts measured for the layout are those drawn (matplotlib caches parsed
+    math text per resolution)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = Figure(figsize=figsize, dpi=dpi, layout="constrained" if layout is None else None)
     FigureCanvasAgg(fig)
     draw(fig)
+    if layout is not None:
+        layout.apply(fig)
     return fig
 
 
@@ -44,15 +112,17 @@ def render_png(
     figsize: tuple[float, float],
     dpi: int = 200,
     rc: Mapping[str, Any] | None = None,
+    layout: FixedLayout | None = None,
 ) -> bytes:
-    """PNG bytes of a constrained-layout figure of size ``figsize`` (inches) that ``draw``
-    fills; ``rc`` (default :data:`PAPER_RC`, 8 pt text) applies while drawing and saving."""
+    """PNG bytes of a figure of size ``figsize`` (inches) that ``draw`` fills, laid out
+    by ``layout`` (None: matplotlib's constrained layout); ``rc`` (default
+    :data:`PAPER_RC`, 8 pt text) applies while drawing and saving."""
     try:
         # matplotlib is loaded lazily: importing the library must not pay for it
         from matplotlib import rc_context
 
         with rc_context(dict(PAPER_RC if rc is None else rc)):
-            fig = _filled(draw, figsize)
+            fig = _filled(draw, figsize, layout, dpi)
             buf = io.BytesIO()
             fig.savefig(buf, format="png", dpi=dpi)
     except Exception as exc:
@@ -61,7 +131,11 @@ def render_png(
 
 
 def render_figure(
-    draw: Callable[[Figure], None], *, figsize: tuple[float, float], rc: Mapping[str, Any] | None = None
+    draw: Callable[[Figure], None],
+    *,
+    figsize: tuple[float, float],
+    rc: Mapping[str, Any] | None = None,
+    layout: FixedLayout | None = None,
 ) -> Figure:
     """The same figure as :func:`render_png` draws, as a :class:`matplotlib.figure.Figure`
     on the Agg canvas (for the Python API: ``fig.savefig``, or display in Jupyter). It is
@@ -71,7 +145,7 @@ def render_figure(
         from matplotlib import rc_context
 
         with rc_context(dict(PAPER_RC if rc is None else rc)):
-            fig = _filled(draw, figsize)
+            fig = _filled(draw, figsize, layout)
             fig.draw_without_rendering()
     except Exception as exc:
         raise _figure_error(exc) from exc

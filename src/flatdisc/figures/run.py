@@ -13,7 +13,7 @@ import numpy as np
 
 from ..simulation.closed_loop import ClosedLoopResult
 from .labels import unit_groups
-from .render import render_figure, render_png
+from .render import FixedLayout, render_figure, render_png
 from .text import fit_width, literal, tex, unit_text
 
 if TYPE_CHECKING:
@@ -80,6 +80,9 @@ def _legend_on_top(ax: Axes, handles: Sequence[object] | None = None, *, log: bo
 
 FIGSIZE = (7.16, 5.6)
 
+LAYOUT = FixedLayout(left=0.06, right=0.1, bottom=0.38, top=0.55, wspace=0.12, hspace=0.5, grid=(3, 2))
+"""The run figure's margins and padding (inches): faster to draw than the constrained layout."""
+
 
 def figure_png(
     result: ClosedLoopResult,
@@ -94,7 +97,7 @@ def figure_png(
 ) -> bytes:
     """The figure as PNG bytes (nothing is written here)."""
     draw = _draw(result, title, state_names, input_names, flat_names, state_units, input_units)
-    return render_png(draw, figsize=FIGSIZE, dpi=dpi)
+    return render_png(draw, figsize=FIGSIZE, dpi=dpi, layout=LAYOUT)
 
 
 def run_figure(
@@ -109,7 +112,7 @@ def run_figure(
 ) -> Figure:
     """The same figure as :func:`figure_png`, as a matplotlib Figure (Agg canvas, no pyplot)."""
     draw = _draw(result, title, state_names, input_names, flat_names, state_units, input_units)
-    return render_figure(draw, figsize=FIGSIZE)
+    return render_figure(draw, figsize=FIGSIZE, layout=LAYOUT)
 
 
 def _draw(
@@ -127,8 +130,8 @@ def _draw(
     groups = unit_groups(state_units, len(state_names))
 
     def draw(fig: Figure) -> None:
-        gs = fig.add_gridspec(3, 2, width_ratios=(1.0, 1.0))
-        left = gs[:, 0].subgridspec(len(groups), 1)
+        gs = fig.add_gridspec(3, 2, width_ratios=(0.92, 1.08))  # (b)–(d): room for a legend of long names
+        left = gs[:, 0].subgridspec(len(groups), 1, hspace=LAYOUT.stacked_hspace(len(groups), 0.3, FIGSIZE[1]))
         t = result.t
         colors = rcParams["axes.prop_cycle"].by_key()["color"]
         every = max(1, int(np.ceil(len(t) / MAX_MARKERS)))
