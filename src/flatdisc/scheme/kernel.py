@@ -14,8 +14,16 @@ import numpy as np
 import sympy as sp
 
 from ..errors import InputError
-from .codegen import Program
-from .tolerances import COND_MAX, DENOMINATOR_MIN, ROUND_TRIP_TOL
+from .codegen import NAMESPACE, PRINTERS, Program, straight_line
+from .tolerances import (
+    ARMIJO,
+    COND_MAX,
+    DENOMINATOR_MIN,
+    LINE_SEARCH_HALVINGS,
+    POLISH_STEPS,
+    ROUND_TRIP_TOL,
+    STALL_FACTOR,
+)
 
 if TYPE_CHECKING:
     from .coordinates import Coordinates
@@ -302,9 +310,6 @@ class NewtonKernel:
     chunk = 4096  # samples per batched iteration (independent samples: results do not depend on it)
 
     def __init__(self, coords: Coordinates, A_h: np.ndarray, B_h: np.ndarray) -> None:
-        from .codegen import PRINTERS, straight_line
-        from .tolerances import ARMIJO, LINE_SEARCH_HALVINGS, POLISH_STEPS, STALL_FACTOR
-
         inv = coords.inverse
         n, m = coords.n, B_h.shape[1]
         self.n, self.m = n, m
@@ -488,8 +493,6 @@ class NewtonKernel:
 
     @staticmethod
     def _namespace(ns: dict) -> dict:
-        from .codegen import NAMESPACE
-
         ns.update(NAMESPACE)
         return ns
 
@@ -584,12 +587,15 @@ class NewtonKernel:
                 sel = idx
                 if idx.size == 0:
                     continue
-            Q[:, sel] = Qi
+            if full:
+                Q = Qi
+            else:
+                Q[:, sel] = Qi
             have[sel] = True
             Xi, Wi, Ni = X[:, sel], W[:, sel], norm[sel]
             t = np.ones(idx.size)
             pending = np.ones(idx.size, dtype=bool)
-            newX, newR, newC, newN = Xi.copy(), R[:, sel].copy(), C[:, sel].copy(), Ni.copy()
+            new = None  # (ξ, r, carried temporaries, ‖r‖∞) after the line search, copied on demand
             for _ls in range(self._halvings):
                 p = np.flatnonzero(pending)
                 if p.size == 0:
@@ -599,22 +605,24 @@ class NewtonKernel:
                 o = self._trial(*trial, *(Wi if every else Wi[:, p]))
                 tn = np.broadcast_to(o[-1], (p.size,))
                 accept = np.isfinite(tn) & (tn < (1 - self._armijo * t[p]) * Ni[p])
-                if every and accept.all():
-                    newX, newN = trial, np.array(tn)
-                    newR, newC = self._columns(o[:n], p.size), self._columns(o[n:-1], p.size)
+                if every and accept.all():  # the usual case: the full step for every sample
+                    new = (trial, self._columns(o[:n], p.size), self._columns(o[n:-1], p.size), np.array(tn))
                     pending[:] = False
                     break
+                if new is None:
+                    new = (Xi.copy(), R[:, sel].copy(), C[:, sel].copy(), Ni.copy())
                 a = p[accept]
-                newX[:, a], newN[a] = trial[:, accept], tn[accept]
-                newR[:, a] = self._columns(o[:n], p.size)[:, accept]
-                newC[:, a] = self._columns(o[n:-1], p.size)[:, accept]
+                new[0][:, a], new[3][a] = trial[:, accept], tn[accept]
+                new[1][:, a] = self._columns(o[:n], p.size)[:, accept]
+                new[2][:, a] = self._columns(o[n:-1], p.size)[:, accept]
                 pending[a] = False
                 t[p[~accept]] /= 2
             if pending.any():
                 stuck = pending & ~(Ni <= tol[sel] * self._stall)
                 failed[idx[stuck]] = True
                 ok[idx[pending & ~stuck]] = True
-            X[:, sel], R[:, sel], C[:, sel], norm[sel] = newX, newR, newC, newN
+            if new is not None:
+                X[:, sel], R[:, sel], C[:, sel], norm[sel] = new
         ok &= ~failed
         # polishing, as PhiInverse._polish
         idx = np.flatnonzero(ok & (norm > 0.0))
@@ -635,6 +643,10 @@ class NewtonKernel:
             o = self._trial(*trial, *W[:, sel])
             tn = np.broadcast_to(o[-1], (idx.size,))
             better = np.isfinite(tn) & (tn < norm[sel])
+            if full and better.all():
+                X[:], R[:], norm[:] = trial, self._columns(o[:n], N), tn
+                idx = idx[norm > 0.0]
+                continue
             a = idx[better]
             X[:, a], R[:, a], norm[a] = trial[:, better], self._columns(o[:n], idx.size)[:, better], tn[better]
             idx = a[norm[a] > 0.0]
