@@ -97,3 +97,22 @@ def test_the_fixed_layout_of_the_run_figure_keeps_its_texts_apart():
     for i, a in enumerate(titles):
         assert 0 <= a.x0 and a.x1 <= width and a.y1 <= height
         assert not any(a.overlaps(b) for b in titles[i + 1 :])
+
+
+def test_run_without_figure_loads_neither_matplotlib_nor_control(tmp_path):
+    """`flatdisc run --no-figure` writes the same summary (timings aside) and trajectory as
+    the run with its figure, no figure.png, and loads neither matplotlib nor
+    python-control (the seed example gives its gain)."""
+    quiet, drawn = tmp_path / "quiet", tmp_path / "drawn"
+    code = (
+        "import contextlib, io\nfrom flatdisc.cli import main\n"
+        f"with contextlib.redirect_stdout(io.StringIO()):\n    assert main(['run', '--no-figure', '--out', {str(quiet)!r}]) == 0"
+    )
+    assert not {"matplotlib", "control"} & set(_loaded(code))
+    flatdisc.cli.main(["run", "--out", str(drawn)])
+    assert not (quiet / "figure.png").exists() and (drawn / "figure.png").exists()
+    assert (quiet / "trajectory.csv").read_bytes() == (drawn / "trajectory.csv").read_bytes()
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (quiet, drawn))
+    assert {k: v for k, v in a.items() if k != "timings_seconds"} == {
+        k: v for k, v in b.items() if k != "timings_seconds"
+    }

@@ -155,12 +155,12 @@ class RunResult:
         """The text of ``trajectory.csv`` (one row per sample)."""
         return trajectory_table(self.experiment)
 
-    def write(self, out_dir: str | Path) -> list[Path]:
-        """Write summary.json, trajectory.csv and figure.png into ``out_dir`` (each atomically,
-        rendered first); their paths."""
+    def write(self, out_dir: str | Path, *, figure: bool = True) -> list[Path]:
+        """Write summary.json, trajectory.csv and (``figure``) figure.png into ``out_dir``
+        (each atomically, rendered first); their paths."""
         out = Path(out_dir)
-        write_outputs(self.experiment, out)
-        return [out / "summary.json", out / "trajectory.csv", out / "figure.png"]
+        write_outputs(self.experiment, out, figure=figure)
+        return [out / "summary.json", out / "trajectory.csv"] + ([out / "figure.png"] if figure else [])
 
     def plot(self) -> Figure:
         """The four-panel run figure (``figure.png``) as a matplotlib Figure (no pyplot)."""

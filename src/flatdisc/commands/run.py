@@ -24,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=output_folder, default="flatdisc-out", help="output folder (default: ./flatdisc-out)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--allow-unstable", action="store_true", help="run even if A_h + B_h K is not Schur stable")
+    p.add_argument("--no-figure", action="store_true", help="do not draw figure.png (matplotlib is not loaded)")
     p.add_argument("--strict", action="store_true", help="exit 3 (TrackingError) when the tracking does not converge")
     p.set_defaults(func=run)
 
@@ -31,14 +32,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     config = args.config if args.config is not None else bundled_example("seed")
     result = api.run(config, allow_unstable=args.allow_unstable)
+    figure = not getattr(args, "no_figure", False)
     with StderrProgress("run") as say:  # a long result takes seconds to write (its figure, its CSV)
-        say("writing summary.json, trajectory.csv and figure.png")
-        result.write(args.out)
+        say("writing summary.json, trajectory.csv" + (" and figure.png" if figure else ""))
+        result.write(args.out, figure=figure)
     summ, error = result.to_dict(), result.error
     if args.json:
         sys.stdout.write(json_text(summ))
     else:
-        print(format_run(summ, args.out))
+        print(format_run(summ, args.out, figure=figure))
     if error is not None:
         raise error
     if summ["verdict"] != "converged":
@@ -50,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def format_run(summ: dict, out: Path) -> str:
+def format_run(summ: dict, out: Path, *, figure: bool = True) -> str:
     from ..studies.experiment import accuracy_line  # the RK4 plant's check against solve_ivp
 
     state = "complete" if summ["complete"] else f"INCOMPLETE after {summ['steps_completed']} of {summ['steps']} steps"
@@ -67,6 +69,6 @@ def format_run(summ: dict, out: Path) -> str:
             f"  final tracking error |φ(x(T), y[N]) − φ*(T)|: {track}",
             f"  verdict: {summ['verdict']}: {summ['verdict_reason']}",
             *filter(None, [accuracy_line(summ)]),
-            "  wrote " + written(out, "summary.json", "trajectory.csv", "figure.png"),
+            "  wrote " + written(out, "summary.json", "trajectory.csv", *(["figure.png"] if figure else [])),
         ]
     )

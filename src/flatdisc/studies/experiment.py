@@ -285,20 +285,20 @@ def figure_labels(exp: Experiment) -> dict[str, Any]:
     }
 
 
-def write_outputs(exp: Experiment, out_dir: Path) -> dict[str, Any]:
-    """Write summary.json, trajectory.csv and figure.png atomically; return the summary.
-    A figure that cannot be drawn is one warning line on stderr, not an error: the other
-    files are written and a figure.png of an earlier run is removed."""
+def write_outputs(exp: Experiment, out_dir: Path, *, figure: bool = True) -> dict[str, Any]:
+    """Write summary.json, trajectory.csv and (``figure``) figure.png atomically; return the
+    summary. A figure that cannot be drawn is one warning line on stderr, not an error: the
+    other files are written and a figure.png of an earlier run is removed."""
     t0 = time.perf_counter()
     summ = summary(exp)
     # render everything first, then write: an error while rendering leaves no new files
-    png = png_or_warning(lambda: figure_png(exp.result, **figure_labels(exp)), "figure.png")
+    png = png_or_warning(lambda: figure_png(exp.result, **figure_labels(exp)), "figure.png") if figure else None
     table = trajectory_table(exp)
     exp.timings["plot"] = time.perf_counter() - t0
     summ["timings_seconds"] = dict(exp.timings)
     text = json_text(summ)
-    figure = {} if png is None else {"figure.png": png}
-    write_files(out_dir, {"trajectory.csv": table, **figure, "summary.json": text})
-    if png is None:
+    drawn = {} if png is None else {"figure.png": png}
+    write_files(out_dir, {"trajectory.csv": table, **drawn, "summary.json": text})
+    if figure and png is None:  # not drawn: no figure.png of an earlier run beside the new files
         discard_stale(out_dir, "figure.png")
     return summ
