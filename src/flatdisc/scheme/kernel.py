@@ -188,6 +188,9 @@ COND_SAFE = COND_MAX * 1e-4
 goes to :class:`PhiInverse`, which decides by the rule itself."""
 
 
+PIVOT_MIN = 1e-6
+
+
 class _Elimination:
     """Straight-line Gauss–Jordan inversion of an n×n matrix with a known sparsity
     pattern and a static pivot sequence, chosen once, numerically, at a reference matrix
@@ -196,7 +199,9 @@ class _Elimination:
     each pivot (r, c), so J⁻¹ = Pᵀ E: row c of J⁻¹ is row r of E. Structural zeros are
     skipped; the lines are plain arithmetic, the same for NumPy columns and for floats. A
     small pivot shows as a large (or non-finite) κ₁, which the callers refuse
-    (:data:`COND_SAFE`).
+    (:data:`COND_SAFE`), and the callers also refuse a pivot below :data:`PIVOT_MIN` times
+    the 1-norm of its column of J (the static order met a near-zero pivot there, where
+    partial pivoting would have swapped rows).
 
     ``pattern`` maps (i, j) to the name of the entry J[i, j] (structural nonzeros only);
     :attr:`inverse` maps (i, j) to the name of (J⁻¹)[i, j] (its structural nonzeros).
@@ -222,6 +227,7 @@ class _Elimination:
         free = set(range(n))  # columns not yet pivoted
         done: set[int] = set()  # rows pivoted
         pivots: list[tuple[int, int]] = []
+        checks: list[tuple[str, int]] = []
         for _ in range(n):
             best = None
             for c in sorted(free):
@@ -240,6 +246,7 @@ class _Elimination:
                 raise ValueError("singular reference Jacobian")
             r, c = best[2], best[3]
             piv = fresh()
+            checks.append((M[(r, c)], c))
             lines.append(f"{piv} = 1.0/{M.pop((r, c))}")
             pv = V[r, c]
             left = [k for k in sorted(free) if k != c and (r, k) in M]
@@ -266,6 +273,7 @@ class _Elimination:
             done.add(r)
             pivots.append((r, c))
         self.lines = lines
+        self.pivots = checks  # (the name of each pivot, its column of J)
         self.inverse = {(c, k): E[(r, k)] for r, c in pivots for k in range(n) if (r, k) in E}
 
 
@@ -348,7 +356,9 @@ class NewtonKernel:
             cq = [_sum_text([f"{absf}({q[(i, j)]})" for i in range(n) if (i, j) in q]) for j in range(n)]
             inv_l = list(elim.lines) + [f"{q[ij]} = {elim.inverse[ij]}" for ij in qn]
             inv_l += [f"_cj{j} = {c}" for j, c in enumerate(cj)] + [f"_cq{j} = {c}" for j, c in enumerate(cq)]
+            join = " and " if backend == "math" else " & "
             inv_l += [
+                "_pok = " + join.join(f"({absf}({pv}) >= {PIVOT_MIN!r}*_cj{c})" for pv, c in elim.pivots),
                 f"_chk = {_sum_text([f'_cj{j}' for j in range(n)] + [f'_cq{j}' for j in range(n)])}",
                 f"_kappa = ({_max_text([f'_cj{j}' for j in range(n)], backend)})"
                 f"*({_max_text([f'_cq{j}' for j in range(n)], backend)})",
@@ -397,7 +407,7 @@ class NewtonKernel:
                 "    if _norm <= _tol:",
                 "        break",
                 *ind(jac_l + inv_l, 1),
-                f"    if not (_chk - _chk == 0.0 and _kappa <= {safe}):",
+                f"    if not (_chk - _chk == 0.0 and _kappa <= {safe} and _pok):",
                 "        return None",
                 "    _have = True",
                 *ind(direction("_r", "_d"), 1),
@@ -422,7 +432,7 @@ class NewtonKernel:
                 "    return None",
                 "if not _have and _norm > 0.0:",
                 *ind(jac_l + inv_l, 1),
-                f"    if not (_chk - _chk == 0.0 and _kappa <= {safe}):",
+                f"    if not (_chk - _chk == 0.0 and _kappa <= {safe} and _pok):",
                 "        return None",
                 "    _have = True",
                 "if _have:",
@@ -467,7 +477,7 @@ class NewtonKernel:
         dirn += ind(direction("_r", "_d"), 1)
         dirn += ind(
             [
-                f"_good = (_chk - _chk == 0.0) & (_kappa <= {safe})",
+                f"_good = (_chk - _chk == 0.0) & (_kappa <= {safe}) & _pok",
                 f"return ({', '.join([f'_d{i}' for i in range(n)] + [q[ij] for ij in qn])}, _good)",
             ],
             1,
