@@ -132,7 +132,13 @@ def table(res: dict) -> str:
                 f"(check {old[n]['check']:.2f} + build {old[n]['build']:.2f}) | {a / b:.3f}× "
                 f"| {'met' if a <= b else 'not met'} |"
             )
-    if "64" not in old:
+    if "64" in old:
+        o = old["64"]["total"] / old["32"]["total"]
+        rows.append(
+            f"| the code before: t(64)/t(32) (information) | t(64) = {old['64']['total']:.2f} s "
+            f"| t(32) = {old['32']['total']:.2f} s | {o:.2f} (n^{math.log2(o):.2f}) | |"
+        )
+    else:
         rows.append("| chained-like n = 64 before (not run; `--old-64`) | | | | |")
     t48 = new["48"]["total"]
     rows.append(
