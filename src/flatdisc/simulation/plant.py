@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 
 from ..errors import ConfigError, PlantError
 from ..model.system import ContinuousSystem
-from ..scheme.codegen import NAMESPACE, SCALAR_ERRORS, Program
+from ..scheme.codegen import SCALAR_ERRORS, Program
 
 BLOW_UP = 1e8
 _ONE_OK = np.ones(1, dtype=bool)  # ``ok`` of a batch of one sample that advanced (read-only)
@@ -225,7 +225,7 @@ def _fused_interval(system: ContinuousSystem, f: Sequence[sp.Expr]):
     xs, us = list(system.states), list(system.inputs)
     dt = sp.Dummy("dt")
     try:
-        prog = Program("_rk4_interval", [*xs, *us, dt])
+        prog = Program("_rk4_step", [*xs, *us, dt])
         X, DT = [prog.name_of(s) for s in xs], prog.name_of(dt)
         prog.text([], [f"_half = 0.5 * {DT}", f"_sixth = {DT} / 6.0"])
         ks: list[list[str]] = []
@@ -246,22 +246,13 @@ def _fused_interval(system: ContinuousSystem, f: Sequence[sp.Expr]):
                 for x, k1, k2, k3, k4 in zip(X, *ks, strict=True)
             ],
         )
-        # the one step as the body of a loop over the substeps (our own generated lines,
-        # free of user text: every name is one of the Program's safe locals)
-        head, *body, _ = prog.source("math", X).splitlines()
-        src = "\n".join(
-            [
-                head.replace("):", ", _substeps):"),
-                "    for _ in range(_substeps):",
-                *("    " + line for line in body),
-                f"    return ({', '.join(X)},)",
-            ]
-        )
-        namespace = dict(NAMESPACE)
-        exec(compile(src + "\n", "<flatdisc-rk4-interval>", "exec"), namespace)  # our own generated code
-        fn = namespace["_rk4_interval"]
-        fn.source = src
-        return fn
+        # the one step as the body of a loop over the substeps, compiled by Program (our own
+        # generated lines, free of user text: every name is one of the Program's safe locals;
+        # the inputs x, u, dt keep their names _a0, _a1, … as the first inputs of ``loop``)
+        _, *body, _ = prog.source("math", X).splitlines()
+        loop = Program("_rk4_interval", [*xs, *us, dt, sp.Dummy("substeps")])
+        loop.text([], [f"for _ in range({loop.inputs[-1]}):", *body])
+        return loop.compile("math", X)
     except Exception:  # pragma: no cover - an expression the printer cannot write: the unfused steps
         return None
 
