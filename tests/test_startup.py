@@ -39,11 +39,12 @@ def test_version_loads_no_heavy_dependency_and_prints_the_version():
     assert _loaded(code) == []
 
 
-def test_version_of_the_console_script():
-    out = subprocess.run(
-        [sys.executable, "-m", "flatdisc_console", "--version"], capture_output=True, text=True, timeout=60
-    )
+@pytest.mark.parametrize("argv", [["--version"], ["--debug", "--version"]])
+def test_version_of_the_console_script(argv):
+    out = subprocess.run([sys.executable, "-m", "flatdisc_console", *argv], capture_output=True, text=True, timeout=60)
     assert (out.returncode, out.stdout, out.stderr) == (0, f"flatdisc {flatdisc.__version__}\n", "")
+    code = f"import contextlib, io\nfrom flatdisc_console import main\nwith contextlib.redirect_stdout(io.StringIO()):\n    assert main({argv!r}) == 0"
+    assert _loaded(code) == []
 
 
 def test_api_package_loads_nothing_heavy():

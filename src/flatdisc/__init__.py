@@ -7,25 +7,8 @@ F_h → flat tracking controller → closed-loop simulation → results.
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
 
-from .errors import (
-    ChartError,
-    ConfigError,
-    ExpressionTypeError,
-    FigureError,
-    FlatdiscError,
-    FlatnessError,
-    InputError,
-    InverseError,
-    MapError,
-    OutputError,
-    PlanError,
-    PlantError,
-    RefusalError,
-    TrackingError,
-    UnstableGainError,
-)
+TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing (a few ms of start-up)
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time these names load on first use
     from .api import (
@@ -48,6 +31,23 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time these names load on
     )
     from .certificate.verify import VerifiedCertificate, verify
     from .config import Problem, load
+    from .errors import (
+        ChartError,
+        ConfigError,
+        ExpressionTypeError,
+        FigureError,
+        FlatdiscError,
+        FlatnessError,
+        InputError,
+        InverseError,
+        MapError,
+        OutputError,
+        PlanError,
+        PlantError,
+        RefusalError,
+        TrackingError,
+        UnstableGainError,
+    )
     from .maps import Alpha, Custom, DiscretizationMap, Exact
     from .model.system import Certificate, ContinuousSystem, symbols
     from .planning import Bound, Plan, PlanSpec
@@ -58,6 +58,26 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time these names load on
     from .scheme.linear_scheme import LinearScheme, discretize_linear
 
 _LAZY: dict[str, str] = {
+    **dict.fromkeys(
+        (
+            "ChartError",
+            "ConfigError",
+            "ExpressionTypeError",
+            "FigureError",
+            "FlatdiscError",
+            "FlatnessError",
+            "InputError",
+            "InverseError",
+            "MapError",
+            "OutputError",
+            "PlanError",
+            "PlantError",
+            "RefusalError",
+            "TrackingError",
+            "UnstableGainError",
+        ),
+        ".errors",
+    ),
     **dict.fromkeys(
         (
             "AnalyzeResult",
@@ -94,9 +114,10 @@ _LAZY: dict[str, str] = {
     "LinearScheme": ".scheme.linear_scheme",
     "discretize_linear": ".scheme.linear_scheme",
 }
-"""Public name → the module that defines it. Importing :mod:`flatdisc` loads only its
-errors (SymPy, SciPy, NumPy, matplotlib and python-control cost seconds); a name of this
-table is imported on first access by :func:`__getattr__` (PEP 562) and then cached."""
+"""Public name → the module that defines it. Importing :mod:`flatdisc` loads nothing
+(SymPy, SciPy, NumPy, matplotlib and python-control cost seconds, even ``typing`` is
+noticeable in ``flatdisc --version``); a name of this table is imported on first access by
+:func:`__getattr__` (PEP 562) and then cached."""
 
 _SUBPACKAGES = frozenset(
     (
@@ -108,6 +129,7 @@ _SUBPACKAGES = frozenset(
         "commands",
         "config",
         "control",
+        "errors",
         "examples_path",
         "export",
         "figures",
@@ -122,7 +144,7 @@ _SUBPACKAGES = frozenset(
 )
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     """The public name ``name`` (or subpackage), imported on first access."""
     module = _LAZY.get(name)
     if module is not None:

@@ -7,14 +7,26 @@ where Ctrl-C is one line ``flatdisc: interrupted`` and exit code 130, not a trac
 
 from __future__ import annotations
 
-import contextlib
-import signal
 import sys
-from collections.abc import Sequence
+
+TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing (start-up of --version)
+if TYPE_CHECKING:
+    from collections.abc import Sequence
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``flatdisc.cli.main`` with a Ctrl-C during the imports caught."""
+    """``flatdisc.cli.main`` with a Ctrl-C during the imports caught. ``flatdisc --version``
+    is answered here, without importing the command line (argparse, the bundled examples'
+    resources: tens of milliseconds, several times Python's own start-up)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if [a for a in args if a != "--debug"] == ["--version"]:
+        from flatdisc import __version__
+
+        print(f"flatdisc {__version__}")
+        return 0
+    import contextlib
+    import signal
+
     try:
         from flatdisc.cli import main as cli_main
 
@@ -36,6 +48,8 @@ def interrupt_handled() -> None:
     code run by ``PyRun_*`` (some imports do) sets ``_Py_UnhandledKeyboardInterrupt``, which
     is not cleared when the exception is caught later; at exit CPython then kills itself
     with SIGINT (exit status -2 instead of 130)."""
+    import contextlib
+
     with contextlib.suppress(Exception):
         import ctypes
 
