@@ -15,7 +15,7 @@ import pytest
 import flatdisc
 import flatdisc.api
 
-HEAVY = ("sympy", "scipy", "numpy", "matplotlib", "control")
+HEAVY = ("sympy", "scipy", "numpy", "matplotlib", "control", "scipy.signal")
 
 
 def _loaded(code: str) -> list[str]:
@@ -103,13 +103,13 @@ def test_the_fixed_layout_of_the_run_figure_keeps_its_texts_apart():
 def test_run_without_figure_loads_neither_matplotlib_nor_control(tmp_path):
     """`flatdisc run --no-figure` writes the same summary (timings aside) and trajectory as
     the run with its figure, no figure.png, and loads neither matplotlib nor
-    python-control (the seed example gives its gain)."""
+    python-control (the seed example gives its gain) nor scipy.signal."""
     quiet, drawn = tmp_path / "quiet", tmp_path / "drawn"
     code = (
         "import contextlib, io\nfrom flatdisc.cli import main\n"
         f"with contextlib.redirect_stdout(io.StringIO()):\n    assert main(['run', '--no-figure', '--out', {str(quiet)!r}]) == 0"
     )
-    assert not {"matplotlib", "control"} & set(_loaded(code))
+    assert not {"matplotlib", "control", "scipy.signal"} & set(_loaded(code))
     flatdisc.cli.main(["run", "--out", str(drawn)])
     assert not (quiet / "figure.png").exists() and (drawn / "figure.png").exists()
     assert (quiet / "trajectory.csv").read_bytes() == (drawn / "trajectory.csv").read_bytes()
@@ -117,3 +117,24 @@ def test_run_without_figure_loads_neither_matplotlib_nor_control(tmp_path):
     assert {k: v for k, v in a.items() if k != "timings_seconds"} == {
         k: v for k, v in b.items() if k != "timings_seconds"
     }
+
+
+@pytest.mark.parametrize("method", ["gbt", "zoh"])
+def test_linear_pair_without_scipy_signal_is_cont2discrete_bit_for_bit(method):
+    """(A_h, B_h) of the maps, computed without importing scipy.signal, are the bits of
+    ``scipy.signal.cont2discrete`` (generalized bilinear transform for α in [0, 1], zero-order
+    hold), on random systems of 1 to 7 states, steps from 1e-3 to 0.5."""
+    np = pytest.importorskip("numpy")
+    from scipy.signal import cont2discrete
+
+    from flatdisc.maps.base import scipy_pair
+
+    rng = np.random.default_rng(15)
+    for _ in range(60):
+        n, m = (int(k) for k in rng.integers(1, 8, size=2))
+        A, B = rng.normal(size=(n, n)) * rng.uniform(0.1, 20.0), rng.normal(size=(n, m))
+        h = float(rng.uniform(1e-3, 0.5))
+        options = {"alpha": float(rng.choice([0.0, 0.5, 1.0, rng.uniform()]))} if method == "gbt" else {}
+        A_h, B_h = scipy_pair(A, B, h, method, **options)
+        A_ref, B_ref, *_ = cont2discrete((A, B, np.zeros((1, n)), np.zeros((1, m))), h, method=method, **options)
+        assert np.array_equal(A_h, A_ref) and np.array_equal(B_h, B_ref)

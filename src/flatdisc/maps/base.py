@@ -23,7 +23,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 
 import numpy as np
-from scipy.signal import cont2discrete
+from scipy import linalg
 
 
 def pair_from_matrices(
@@ -36,9 +36,24 @@ def pair_from_matrices(
 
 
 def scipy_pair(A: np.ndarray, B: np.ndarray, h: float, method: str, **options: float) -> tuple[np.ndarray, np.ndarray]:
-    """(A_h, B_h) from ``scipy.signal.cont2discrete((A, B, C, D), h, method, …)``."""
-    n, m = np.shape(B)
-    A_h, B_h, *_ = cont2discrete((A, B, np.zeros((1, n)), np.zeros((1, m))), h, method=method, **options)
+    """(A_h, B_h) of ``scipy.signal.cont2discrete((A, B, C, D), h, method, …)`` for the
+    methods ``"gbt"`` (with ``alpha``: (I − αhA) A_h = I + (1 − α)hA, (I − αhA) B_h = hB)
+    and ``"zoh"`` ([[A_h, B_h], [0, I]] = exp(h [[A, B], [0, 0]])): the same operations on
+    the same arrays as SciPy's (identical bits), without importing :mod:`scipy.signal`
+    (most of a second of start-up, for two lines of linear algebra)."""
+    a, b = np.asarray(A), np.asarray(B)
+    n, m = b.shape
+    if method == "gbt":
+        alpha = options["alpha"]
+        ima = np.eye(a.shape[0]) - alpha * h * a
+        A_h = linalg.solve(ima, np.eye(a.shape[0]) + (1.0 - alpha) * h * a)
+        B_h = linalg.solve(ima, h * b)
+    elif method == "zoh":
+        em = np.vstack((np.hstack((a, b)), np.hstack((np.zeros((m, n)), np.zeros((m, m))))))
+        ms = linalg.expm(h * em)[:n, :]
+        A_h, B_h = ms[:, :n], ms[:, n:]
+    else:
+        raise ValueError(f"unknown method {method!r}")
     return np.asarray(A_h, dtype=float), np.asarray(B_h, dtype=float)
 
 
