@@ -110,6 +110,16 @@ PRINTERS = {"numpy": _NumPy, "math": _Math}
 NAMESPACE = {"numpy": np, "math": math, "nan": math.nan, "inf": math.inf}
 
 
+def compile_functions(src: str, filename: str) -> dict[str, object]:
+    """The functions defined by generated source ``src`` (with :data:`NAMESPACE`), by
+    name. Only for our own source, printed by :data:`PRINTERS` from SymPy expressions
+    whose symbols are all safe local names (as :meth:`Program.assign` ensures), plus
+    fixed control flow (:class:`flatdisc.scheme.kernel.NewtonKernel`)."""
+    namespace = dict(NAMESPACE)
+    exec(compile(src, filename, "exec"), namespace)  # our own generated code
+    return namespace
+
+
 class Program:
     """Straight-line code over named inputs, built from blocks of assignments.
 

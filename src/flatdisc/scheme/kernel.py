@@ -14,7 +14,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import InputError
-from .codegen import NAMESPACE, PRINTERS, Program, straight_line
+from .codegen import PRINTERS, Program, compile_functions, straight_line
 from .tolerances import (
     ARMIJO,
     COND_MAX,
@@ -323,8 +323,8 @@ class NewtonKernel:
         self.n, self.m = n, m
         P = [sp.Symbol(f"_p{i}") for i in range(n)]
         sub = dict(zip(coords.xi, P, strict=True))
-        phi = [sp.sympify(e).xreplace(sub) for e in coords.phi_fn.exprs]
-        jac = [sp.sympify(e).xreplace(sub) for e in coords.jac_fn.exprs]
+        phi = [(e if isinstance(e, sp.Basic) else sp.Number(e)).xreplace(sub) for e in coords.phi_fn.exprs]
+        jac = [(e if isinstance(e, sp.Basic) else sp.Number(e)).xreplace(sub) for e in coords.jac_fn.exprs]
         if len(jac) != n * n or not all(e.free_symbols <= set(P) for e in (*phi, *jac)):
             raise ValueError("Φ or DΦ depends on symbols other than ξ")
         nz = [k for k, e in enumerate(jac) if e != 0]
@@ -453,7 +453,7 @@ class NewtonKernel:
             1,
         )
         self.point_source = "\n".join(src) + "\n"
-        self._point = self._exec(self.point_source, "_newton_point")
+        self._point = compile_functions(self.point_source, "<flatdisc-newton-point>")["_newton_point"]
 
         # -- a batch: generated column functions, the iteration's loop in NumPy ---------
         phi_l, jac_l, inv_l = blocks("numpy")
@@ -485,8 +485,7 @@ class NewtonKernel:
         apply = [f"def _apply({', '.join([q[ij] for ij in qn] + rs)}):", *ind(direction("_r", "_d"), 1)]
         apply += ind([f"return ({', '.join(f'_d{i}' for i in range(n))},)"], 1)
         self.batch_source = "\n".join(start + trial + dirn + apply) + "\n"
-        ns: dict = {}
-        exec(compile(self.batch_source, "<flatdisc-newton-batch>", "exec"), self._namespace(ns))
+        ns = compile_functions(self.batch_source, "<flatdisc-newton-batch>")
         self._start, self._trial, self._direction, self._apply = (
             ns["_start"],
             ns["_trial"],
@@ -500,16 +499,6 @@ class NewtonKernel:
             POLISH_STEPS,
             STALL_FACTOR,
         )
-
-    @staticmethod
-    def _namespace(ns: dict) -> dict:
-        ns.update(NAMESPACE)
-        return ns
-
-    def _exec(self, src: str, name: str):
-        ns: dict = {}
-        exec(compile(src, f"<flatdisc-{name}>", "exec"), self._namespace(ns))  # our own generated code
-        return ns[name]
 
     @staticmethod
     def _reference_jacobian(coords: Coordinates) -> np.ndarray:
