@@ -13,14 +13,15 @@ zero residual, checked) and P = B·null(E).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.linalg as sla
-import scipy.sparse as sps
-from scipy.interpolate import BSpline
 
 from ..errors import ConfigError
 from .parametrization import FlatParametrization
+
+if TYPE_CHECKING:
+    import scipy.sparse as sps
 
 BSPLINE_DEFAULT = 24  # coefficients per flat output when not given
 
@@ -48,6 +49,8 @@ def _chebyshev(length: int, count: int) -> np.ndarray:
 
 
 def _bspline(length: int, count: int, degree: int) -> np.ndarray:
+    from scipy.interpolate import BSpline
+
     degree = min(degree, count - 1)
     inner = count - degree - 1
     knots = np.concatenate(
@@ -60,6 +63,9 @@ def affine_family(
     par: FlatParametrization, fixed: np.ndarray, values: np.ndarray, basis: str, coefficients: int | None
 ) -> AffineFamily:
     """The sequences of ``basis`` with η[fixed] = values, as η₀ + P w."""
+    import scipy.linalg as sla
+    import scipy.sparse as sps
+
     size = par.size
     if basis == "free":
         eta0 = np.zeros(size)
@@ -102,6 +108,8 @@ def minimise(G: sps.csr_matrix, family: AffineFamily) -> np.ndarray:
     """w minimising ‖G(η₀ + P w)‖², by a direct solve: the sparse augmented system
     [[I, −GP], [(GP)ᵀ, 0]] [r; w] = [Gη₀; 0] for the free basis (conditioned like GP,
     not its square), dense least squares (SVD) otherwise."""
+    import scipy.sparse as sps
+
     g0 = G @ family.eta0
     if family.dof == 0:
         return np.zeros(0)

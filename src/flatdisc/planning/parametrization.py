@@ -17,12 +17,15 @@ sequences are free. Boundary states fix η_i[0..κ_i−1] = (T_h z[0])_i and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sps
 
 from ..certificate.linear import FlatStructure
 from ..errors import ConfigError
+
+if TYPE_CHECKING:
+    import scipy.sparse as sps
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,8 @@ class FlatParametrization:
 
 def parametrize(structure: FlatStructure, steps: int, *, goal_input: bool = False) -> FlatParametrization:
     """The maps η ↦ z[0..N] and η ↦ v[0..N−1] (v[N] too with ``goal_input``)."""
+    import scipy.sparse as sps  # imported on use (a run that plans nothing does not pay for it)
+
     kappa = structure.kappa
     N = int(steps)
     extra = 1 if goal_input else 0
@@ -151,6 +156,8 @@ def boundary_conditions(
 def cost_matrix(par: FlatParametrization, cost: str, h: float, weights: np.ndarray | None = None) -> sps.csr_matrix:
     """G with cost J(η) = ‖G η‖²: ``"input"``: rows W v[k] (k = 0..N−1, Σ‖W v[k]‖²);
     ``"smooth"``: rows Δ^{κ_i+1} η_i[k] / h^{κ_i+1} over each chain."""
+    import scipy.sparse as sps
+
     if cost == "input":
         m = par.m
         rows = par.V[: par.steps * m]

@@ -26,9 +26,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
 import sympy as sp
-from scipy.optimize import minimize
 
 from ..chart_exit import ChartExit
 from ..errors import ChartError, ConfigError, PlanError
@@ -274,6 +272,8 @@ def _optimal_ends(prob: _Problem, guess: np.ndarray) -> tuple[np.ndarray, np.nda
         val = float(np.sum((prob.G @ eta) ** 2))
         return val if math.isfinite(val) else 1e300
 
+    from scipy.optimize import minimize  # imported on use: a run that plans nothing does not pay for it
+
     x0 = np.concatenate([guess, guess])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -382,6 +382,9 @@ def _bounded(
     progress: Callable[[str], None] | None,
 ) -> tuple[np.ndarray, np.ndarray, str, int]:
     """w meeting the bounds with least cost (SLSQP from the unconstrained optimum w0)."""
+    import scipy.linalg as sla
+    from scipy.optimize import minimize
+
     model, par, N = prob.model, prob.par, prob.par.steps
     P = fam.P
     dof = fam.dof
