@@ -1,6 +1,6 @@
 """flatdisc benchmark suite (a runnable script, not a test):
 
-    python benchmarks/bench.py [--quick] [--only step,c,run,sweep,symbolic] [--json PATH]
+    python benchmarks/bench.py [--quick] [--only step,c,run,sweep,symbolic] [--json PATH] [--targets]
 
 Prints a table and writes JSON (default benchmarks/results.json; with --quick
 benchmarks/quick-results.json). Every figure is
@@ -21,6 +21,10 @@ measured in the same run as its baseline:
 - symbolic: certificate check + build for chained-form-like systems of n = 4, 8, 16, 32
             states (families.py), with the growth exponent of a log-log fit.
 Times are the minimum over repeats (or the median for processes).
+
+``--targets`` then runs the performance issue's target scripts (bench_startup, bench_newton,
+bench_sweep, bench_symbolic, bench_plant; each prints target | measured | baseline measured in
+the same run | ratio | met / not met) and prints their tables after this one.
 """
 
 from __future__ import annotations
@@ -403,6 +407,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--json", type=Path, default=None, help="where to write the results (default results.json, quick-results.json)"
     )
+    parser.add_argument("--targets", action="store_true", help="also run the target scripts bench_*.py (minutes)")
     args = parser.parse_args(argv)
     sections = {"step": bench_step, "c": bench_c, "run": bench_run, "sweep": bench_sweep, "symbolic": bench_symbolic}
     res: dict = {
@@ -426,7 +431,18 @@ def main(argv=None) -> int:
         args.json = HERE / ("quick-results.json" if args.quick else "results.json")
     args.json.write_text(json.dumps(res, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
     print(f"\nwrote {args.json}")
+    if args.targets:
+        for script in TARGET_SCRIPTS:
+            print(f"[bench] {script} …", file=sys.stderr, flush=True)
+            out = subprocess.run([sys.executable, str(HERE / script)], capture_output=True, text=True)
+            print(
+                f"\n## {script}\n\n{out.stdout.strip()}" + ("" if out.returncode == 0 else f"\n(exit {out.returncode})")
+            )
     return 0
+
+
+TARGET_SCRIPTS = ("bench_startup.py", "bench_newton.py", "bench_sweep.py", "bench_symbolic.py", "bench_plant.py")
+"""The performance issue's target scripts, each standalone (see its docstring)."""
 
 
 if __name__ == "__main__":
