@@ -16,7 +16,8 @@ The cost models behind the limits (N samples, K = horizon/h steps, S RK4 substep
   K·S ≤ :data:`MAX_RUN_SUBSTEPS`, S ≤ :data:`MAX_SUBSTEPS`.
 - ``sweep``: the batched controller and model per sample and step (≈ 1–4 µs) and the
   batched RK4 per substep (≈ 0.1 µs): N ≤ :data:`MAX_SAMPLES` (also the rows of an
-  initial-states file; sweep.json holds one record per sample),
+  initial-states file; the sweep runs in chunks and streams sweep.csv, sweep.json keeps the statistics
+  and the first 1000 records),
   N·K ≤ :data:`MAX_SAMPLE_STEPS`, N·K·S ≤ :data:`MAX_RK4_SUBSTEPS`,
   S ≤ :data:`MAX_SUBSTEPS`; the samples integrated with ``solve_ivp`` (all of them with
   ``--integrator solve_ivp``, the first ``--check`` M otherwise) cost a ``solve_ivp``
@@ -25,7 +26,8 @@ The cost models behind the limits (N samples, K = horizon/h steps, S RK4 substep
   ODE solution over the horizon: K·2^(L−1) ≤ :data:`MAX_COMPARE_STEPS`,
   L ≤ :data:`MAX_COMPARE_LEVELS`.
 - symbolic verification (``check``, ``derive``, ``export``, and the first step of every
-  command): grows like (n + r)^3.5: n + r ≤ :data:`MAX_STATES`.
+  command): check + build grew like (n + r)^3.7 to n + r = 64 and now like (n + r)^1.8–2.1
+  (benchmarks/bench_symbolic.py; derivation from flat outputs grows faster): n + r ≤ :data:`MAX_STATES`.
 - the numerical difference-flatness test (``analyze``, the verdicts of ``compare``): the
   fibres of the k-fold map in up to 80-digit arithmetic, whose map evaluations double with
   each k (exponential in n): n ≤ :data:`MAX_ANALYZE_STATES` for the discrete system tested.
@@ -38,14 +40,14 @@ from __future__ import annotations
 from ..errors import ConfigError
 
 MAX_STEPS = 200_000  # run: ~1 min, ~0.9 GB, a 120 MB trajectory.csv on 2 cores
-MAX_SAMPLES = 100_000  # sweep: samples or initial-state rows (sweep.json ~60 MB)
+MAX_SAMPLES = 100_000  # sweep: samples or initial-state rows (chunked: ~230 MiB peak, sweep.json 0.6 MB)
 MAX_SAMPLE_STEPS = 20_000_000  # sweep: samples × steps (~80 s at 10⁵ × 200)
 MAX_RK4_SUBSTEPS = 1_000_000_000  # sweep: samples × steps × substeps (~2 min)
 MAX_SUBSTEPS = 10_000  # sweep --substeps; [simulation] plant = { method = "rk4", substeps }
 MAX_RUN_SUBSTEPS = 50_000_000  # run/plan with the RK4 plant: steps × substeps (~1–2 min of scalar RK4)
 MAX_COMPARE_STEPS = 150_000  # compare: steps of the finest level (seed, 10 levels: 102,400 steps, ~1 min)
 MAX_COMPARE_LEVELS = 10  # compare --levels
-MAX_STATES = 64  # n + r for symbolic verification (check of a 64-chain ~12 s, derived ~50 s)
+MAX_STATES = 64  # n + r for symbolic verification (check + build of a 64-state chained system ~4 s CPU)
 MAX_ANALYZE_STATES = 8  # analyze: states of the discrete system tested (8-chain ~35 s)
 MAX_PLAN_STEPS = 200_000  # plan: the sparse direct solve stays within seconds and ~1 GB
 MAX_BOUNDED_DECISIONS = 2_000  # plan with bounds: SLSQP is dense, O(decisions³) per iteration
@@ -70,8 +72,8 @@ def require_states(n: int, where: str, *, limit: int = MAX_STATES, what: str = "
     """Refuse a state dimension ``n`` > ``limit`` (symbolic cost)."""
     if n > limit:
         raise ConfigError(
-            f"{where}: {what} = {n} states exceed the limit of {limit} (the symbolic work grows like "
-            f"n^3.5 and would not finish within minutes); split the model or reduce it to at most {limit} states"
+            f"{where}: {what} = {n} states exceed the limit of {limit} (the symbolic work grows faster than "
+            f"n^2 and is not measured beyond it); split the model or reduce it to at most {limit} states"
         )
 
 
