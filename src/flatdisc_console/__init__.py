@@ -27,11 +27,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     import contextlib
     import signal
 
+    interrupted: list[bool] = []
+
+    def on_sigint(signum: int, frame: object) -> None:
+        # Python's own behaviour (raise KeyboardInterrupt), remembering that it happened: an
+        # interrupt inside an extension module's import can surface as an ImportError instead
+        interrupted.append(True)
+        raise KeyboardInterrupt
+
+    with contextlib.suppress(ValueError, OSError):
+        signal.signal(signal.SIGINT, on_sigint)
     try:
         from flatdisc.cli import main as cli_main
 
         code = cli_main(argv)
     except KeyboardInterrupt:
+        print("flatdisc: interrupted", file=sys.stderr)
+        code = 130
+    except Exception:
+        if not interrupted:
+            raise
         print("flatdisc: interrupted", file=sys.stderr)
         code = 130
     if code == 130:
