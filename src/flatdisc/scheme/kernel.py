@@ -42,6 +42,25 @@ def linear_text(M: np.ndarray, N: np.ndarray, z: Sequence[str], v: Sequence[str]
     return rows
 
 
+def _scalar_call(fn, xi, v, n: int, m: int):
+    """``fn(*xi, *v)`` of a generated scalar kernel for one point given as float64 arrays of
+    shapes (n,), (m,); None for anything else or where the floats cannot evaluate it (a
+    domain error, a division by zero): the caller then takes the batched path."""
+    if not (
+        isinstance(xi, np.ndarray)
+        and isinstance(v, np.ndarray)
+        and xi.shape == (n,)
+        and v.shape == (m,)
+        and xi.dtype == np.float64
+        and v.dtype == np.float64
+    ):
+        return None
+    try:
+        return fn(*xi.tolist(), *v.tolist())
+    except (ValueError, ZeroDivisionError, OverflowError, TypeError):
+        return None
+
+
 class StepKernel:
     """One generated function for a step of the lifted scheme (CSE'd, straight-line):
 
@@ -131,20 +150,8 @@ class StepKernel:
     def point(self, xi, v) -> np.ndarray | None:
         """ξ⁺ at one point (1-D float arrays), or None if it is rejected or cannot be
         evaluated with floats (the caller then takes the batched path)."""
-        if not (
-            isinstance(xi, np.ndarray)
-            and isinstance(v, np.ndarray)
-            and xi.shape == (self.n,)
-            and v.shape == (self.m,)
-            and xi.dtype == np.float64
-            and v.dtype == np.float64
-        ):
-            return None
-        try:
-            out = self._point(*xi.tolist(), *v.tolist())
-        except (ValueError, ZeroDivisionError, OverflowError, TypeError):
-            return None
-        if out[-1] is not True:
+        out = _scalar_call(self._point, xi, v, self.n, self.m)
+        if out is None or out[-1] is not True:
             return None
         return np.array(out[:-1], dtype=float)
 
@@ -514,22 +521,8 @@ class NewtonKernel:
 
     def point(self, xi: np.ndarray, v: np.ndarray) -> np.ndarray | None:
         """ξ⁺ at one point (1-D float arrays), or None where the kernel does not decide."""
-        if not (
-            isinstance(xi, np.ndarray)
-            and isinstance(v, np.ndarray)
-            and xi.shape == (self.n,)
-            and v.shape == (self.m,)
-            and xi.dtype == np.float64
-            and v.dtype == np.float64
-        ):
-            return None
-        try:
-            out = self._point(*xi.tolist(), *v.tolist())
-        except (ValueError, ZeroDivisionError, OverflowError, TypeError):
-            return None
-        if out is None:
-            return None
-        return np.array(out, dtype=float)
+        out = _scalar_call(self._point, xi, v, self.n, self.m)
+        return None if out is None else np.array(out, dtype=float)
 
     def batch(self, xi: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(ξ⁺, ok) for a batch (broadcast batch shapes); samples with ok False hold NaN
