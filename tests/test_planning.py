@@ -243,6 +243,9 @@ def test_api_plan_result(unicycle):
     assert d["steps"] == 40 and d["fh_residual_max"] < 1e-13
     assert r.states.shape == (4, 41) and r.inputs.shape == (2, 41) and np.isnan(r.inputs[:, -1]).all()
     assert "PlanResult" in repr(r) and len(repr(r).splitlines()) <= 6
+    tr = r.to_control()
+    assert np.array_equal(tr.states, r.states) and np.array_equal(tr.inputs, r.inputs, equal_nan=True)
+    assert list(tr.state_labels) == ["px", "py", "th", "xi"] and list(tr.input_labels) == ["V", "om"]
     fig = r.plot()
     assert len(fig.axes) >= 3
     ref = r.reference()

@@ -58,3 +58,34 @@ def short(values, spec: str = ".3e") -> str:
 def head(kind: str, name: str, *lines: str) -> str:
     """The concise repr: '<flatdisc.Kind name>' then indented lines."""
     return "\n".join([f"<flatdisc.{kind} {name!r}>", *(f"  {line}" for line in lines if line)])
+
+
+def held_inputs(u, samples: int, m: int):
+    """The zero-order-hold inputs u[k] (K, m) as python-control's (m, samples) array: NaN in
+    the columns no input is applied at (k = K, the last sample)."""
+    import numpy as np
+
+    out = np.full((samples, m), np.nan)
+    out[: len(u)] = u
+    return out.T
+
+
+def time_response(result, *, output_labels, state_labels, input_labels, title: str, sysname: str, **extra):
+    """A python-control ``TimeResponseData`` of a result's ``time``, ``outputs``, ``states``
+    and ``inputs`` (copies, named signals; ``extra``: e.g. success, message); python-control
+    is imported here."""
+    from control import TimeResponseData
+
+    return TimeResponseData(
+        result.time.copy(),
+        result.outputs.copy(),
+        result.states.copy(),
+        result.inputs.copy(),
+        issiso=False,
+        output_labels=output_labels,
+        state_labels=state_labels,
+        input_labels=input_labels,
+        title=title,
+        sysname=sysname,
+        **extra,
+    )

@@ -17,7 +17,7 @@ from ..scheme.lifted import DiscreteModel
 from ..studies.plan import PlanStudy, figure_labels, plan_reference, plan_summary, plan_table_csv, run_plan
 from ..studies.plan import validate_plan as _validate
 from ..studies.plan import write_plan as _write
-from ._common import Config, StatusLines, as_problem, head, short
+from ._common import Config, StatusLines, as_problem, head, held_inputs, short, time_response
 
 if TYPE_CHECKING:
     from control import TimeResponseData
@@ -67,9 +67,7 @@ class PlanResult:
 
     @property
     def inputs(self) -> np.ndarray:
-        u = np.full((len(self.plan.t), self.plan.u.shape[1]), np.nan)
-        u[: len(self.plan.u)] = self.plan.u
-        return u.T
+        return held_inputs(self.plan.u, len(self.plan.t), self.plan.u.shape[1])
 
     @property
     def outputs(self) -> np.ndarray:
@@ -78,15 +76,9 @@ class PlanResult:
     def to_control(self) -> TimeResponseData:
         """The plan as a python-control ``TimeResponseData`` (states ξ, inputs u, outputs
         the flat outputs ``phi1 …``); python-control is imported here."""
-        from control import TimeResponseData
-
         n = self.plan.names
-        return TimeResponseData(
-            self.time.copy(),
-            self.outputs.copy(),
-            self.states.copy(),
-            self.inputs.copy(),
-            issiso=False,
+        return time_response(
+            self,
             output_labels=[f"phi{i + 1}" for i in range(self.outputs.shape[0])],
             state_labels=[*n["x"], *n["y"]],
             input_labels=list(n["u"]),

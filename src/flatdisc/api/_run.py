@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import TrackingError
 from ..maps.names import scheme_name
 from ..studies.experiment import Experiment, figure_labels, run_experiment, summary, trajectory_table, write_outputs
-from ._common import Config, as_problem, head, short
+from ._common import Config, as_problem, head, held_inputs, short, time_response
 
 if TYPE_CHECKING:
     from control import TimeResponseData
@@ -91,9 +91,7 @@ class RunResult:
     @property
     def inputs(self) -> np.ndarray:
         r = self.closed_loop
-        u = np.full((len(r.t), r.u.shape[1] if r.u.ndim == 2 else self.problem.system.m), np.nan)
-        u[: len(r.u)] = r.u
-        return u.T
+        return held_inputs(r.u, len(r.t), r.u.shape[1] if r.u.ndim == 2 else self.problem.system.m)
 
     @property
     def outputs(self) -> np.ndarray:
@@ -124,14 +122,8 @@ class RunResult:
         """The run as a python-control ``TimeResponseData`` (same arrays, named signals:
         the states and inputs by their config names, the flat outputs ``phi1 … phip``);
         python-control is imported here."""
-        from control import TimeResponseData
-
-        return TimeResponseData(
-            self.time.copy(),
-            self.outputs.copy(),
-            self.states.copy(),
-            self.inputs.copy(),
-            issiso=False,
+        return time_response(
+            self,
             output_labels=self.output_labels,
             state_labels=self.state_labels,
             input_labels=self.input_labels,
