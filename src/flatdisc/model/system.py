@@ -15,6 +15,7 @@ import sympy as sp
 
 from ..errors import ConfigError, ExpressionTypeError
 from .expressions import as_expr, name_problem
+from .manifold import Manifold, manifold_dimension
 
 
 def require_unique_names(owner: str, symbols: Sequence[sp.Symbol]) -> None:
@@ -40,19 +41,39 @@ class ContinuousSystem:
     parameters: Mapping[sp.Symbol, float | None] = field(default_factory=dict)
     operating_point: tuple[float, ...] | None = None
     name: str = "system"
+    #: blocks of states constrained to a manifold (SO(3), S¹, S², S³); empty: x ∈ Rⁿ
+    manifolds: tuple[Manifold, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "states", _symbol_tuple(self.states, "states"))
+        object.__setattr__(self, "manifolds", tuple(self.manifolds))
         object.__setattr__(self, "inputs", _symbol_tuple(self.inputs, "inputs"))
         object.__setattr__(self, "dynamics", _expr_tuple(self.dynamics, "dynamics"))
         _symbol_tuple(tuple(self.parameters), "parameters")
         if len(self.dynamics) != len(self.states):
             raise ConfigError(f"{self.name}: {len(self.dynamics)} dynamics for {len(self.states)} states")
         require_unique_names(self.name, (*self.states, *self.inputs, *self.parameters))
+        seen: set[sp.Symbol] = set()
+        for b in self.manifolds:
+            if not isinstance(b, Manifold):
+                raise ExpressionTypeError(f"{self.name}: manifolds: expected Manifold blocks, got {type(b).__name__}")
+            bad = [str(q) for q in b.states if q not in self.states or q in seen]
+            if bad:
+                raise ConfigError(
+                    f"{self.name}: {b.kind} block: {', '.join(bad)} "
+                    "not a state, or already in another manifold block"
+                )
+            seen.update(b.states)
 
     @property
     def n(self) -> int:
+        """The number of (ambient) state coordinates."""
         return len(self.states)
+
+    @property
+    def dim(self) -> int:
+        """The dimension of the state manifold: n less the constraints of the manifold blocks."""
+        return manifold_dimension(self.n, self.manifolds)
 
     @property
     def m(self) -> int:
@@ -161,12 +182,19 @@ class Certificate:
     compensator_dynamics: tuple[sp.Expr, ...]
     feedback: tuple[sp.Expr, ...]
     coordinates: tuple[sp.Expr, ...]
+    #: a closed-form Φ⁻¹ given by the user: ξ = (x, y) as expressions in ``inverse_symbols``
+    #: (the coordinates z, in the order of ``coordinates``); empty: Φ⁻¹ is computed
+    inverse: tuple[sp.Expr, ...] = ()
+    inverse_symbols: tuple[sp.Symbol, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "compensator_states", _symbol_tuple(self.compensator_states, "compensator_states"))
         object.__setattr__(self, "new_inputs", _symbol_tuple(self.new_inputs, "new_inputs"))
-        for name in ("compensator_dynamics", "feedback", "coordinates"):
+        for name in ("compensator_dynamics", "feedback", "coordinates", "inverse"):
             object.__setattr__(self, name, _expr_tuple(getattr(self, name), name))
+        object.__setattr__(self, "inverse_symbols", _symbol_tuple(self.inverse_symbols, "inverse_symbols"))
+        if bool(self.inverse) != bool(self.inverse_symbols):
+            raise ExpressionTypeError("inverse and inverse_symbols go together (ξ = Φ⁻¹(z) and the symbols z)")
 
 
 def _items(values: object, what: str) -> tuple:
