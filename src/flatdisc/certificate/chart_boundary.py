@@ -9,6 +9,7 @@ from collections.abc import Mapping
 import sympy as sp
 
 from ..model.display import shown
+from ..model.manifold import StateSpace
 from ..model.system import Certificate, ContinuousSystem
 from .algebraize import Algebraizer, reduce
 from .zero_test import test_zero
@@ -66,6 +67,9 @@ def _simplified(e: sp.Expr) -> sp.Expr:
         return e
 
 
+BORDERED_MAX = 10  # ambient states + compensator states up to which det [DΦ; Dc] is computed
+
+
 def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr, ...]) -> tuple[sp.Expr, ...]:
     """Factors of det DΦ (numerator and denominator) and of the denominators of ψ, g, F
     that depend on ξ, each up to sign, without duplicates; det DΦ is factored as a
@@ -73,20 +77,37 @@ def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr
     sin² θ + cos² θ = 1, and a source that cannot be factored is reported unfactored."""
     xi = (*system.states, *cert.compensator_states)
     D = sp.Matrix(cert.coordinates).jacobian(xi)
-    det = D.det(method="berkowitz")
-    sources = _circle_sources(det)
-    if sources is None:
-        det = _simplified(det)
-        sources = [sp.numer(det), sp.denom(det)]
-    for e in (*cert.feedback, *cert.compensator_dynamics, *F):
+    extra: tuple[sp.Expr, ...] = ()
+    sources: list[sp.Expr] = []
+    if system.manifolds:
+        # DΦ on the tangent space of M is regular exactly where the bordered Jacobian
+        # [DΦ; Dc] (c the constraints) is: its determinant is an ambient polynomial test,
+        # computed for small systems; Φ's own denominators are chart conditions too
+        extra = cert.coordinates
+        if len(xi) <= BORDERED_MAX:
+            cons = [c for b in system.manifolds for c in b.constraints()]
+            D = D.col_join(sp.Matrix(cons).jacobian(xi))
+        else:
+            D = None
+    if D is not None:
+        det = D.det(method="berkowitz")
+        det_sources = _circle_sources(det)
+        if det_sources is None:
+            det = _simplified(det)
+            det_sources = [sp.numer(det), sp.denom(det)]
+        sources += det_sources
+    for e in (*cert.feedback, *cert.compensator_dynamics, *F, *extra):
         sources.append(sp.denom(sp.together(e)))
     found: list[sp.Expr] = []
+    P = StateSpace(xi, system.manifolds).parametrization()[1] if system.manifolds else {}
     for src in sources:
         if src.is_number:
             continue
         for fac in _factors(src):
             if not (fac.free_symbols & set(xi)) or _simplified(fac).is_number:
                 continue  # constant, or a condition on the parameters only
+            if P and sp.cancel(sp.together(fac.xreplace(P))).is_number:
+                continue  # constant on the manifold (c² + s² = 1)
             fac = _readable(fac)
             if fac.could_extract_minus_sign():
                 fac = -fac

@@ -30,6 +30,7 @@ from sympy.polys.matrices.exceptions import DMNonInvertibleMatrixError
 
 from ..errors import ConfigError, FlatnessError
 from ..model.display import shown
+from ..model.manifold import StateSpace
 from ..model.system import Certificate, ContinuousSystem
 from .algebraize import Algebraizer
 from .chart_boundary import chart_boundary
@@ -123,12 +124,23 @@ def _component(i: int, phi: sp.Expr) -> str:
 
 def _check_shapes(system: ContinuousSystem, cert: Certificate) -> None:
     n, m, r = system.n, system.m, len(cert.compensator_states)
+    d = system.dim
     checks = [
         ("feedback", len(cert.feedback), m, "one per input"),
         ("new_inputs", len(cert.new_inputs), m, "one per input"),
         ("compensator_dynamics", len(cert.compensator_dynamics), r, "one per compensator state"),
-        ("coordinates", len(cert.coordinates), n + r, "n + r = states + compensator states"),
+        (
+            "coordinates",
+            len(cert.coordinates),
+            d + r,
+            "n + r = states + compensator states"
+            if d == n
+            else f"d + r = {d} + {r}: the state manifold's dimension, not the {n} ambient states",
+        ),
     ]
+    if cert.inverse:
+        checks.append(("inverse", len(cert.inverse), n + r, "one per state and compensator state"))
+        checks.append(("inverse symbols", len(cert.inverse_symbols), d + r, "one per coordinate"))
     for key, got, want, why in checks:
         if got != want:
             raise ConfigError(f"{system.name}: [linearization] {key} has {got} entries, expected {want} ({why})")
@@ -145,6 +157,14 @@ def _check_shapes(system: ContinuousSystem, cert: Certificate) -> None:
             if bad:
                 names = ", ".join(sorted(map(str, bad)))
                 raise ConfigError(f"{system.name}: [linearization] {key}[{i}] uses {names}, which it may not depend on")
+    for i, e in enumerate(cert.inverse):
+        bad = e.free_symbols - (set(cert.inverse_symbols) | params)
+        if bad:
+            names = ", ".join(sorted(map(str, bad)))
+            raise ConfigError(
+                f"{system.name}: [linearization] inverse[{i}] uses {names}: Φ⁻¹ is written in the coordinates "
+                f"{', '.join(map(str, cert.inverse_symbols))} and the parameters only"
+            )
     for i, e in enumerate(system.dynamics):
         bad = e.free_symbols - (set(system.states) | set(system.inputs) | params)
         if bad:
@@ -355,6 +375,67 @@ def _tidy(c: sp.Expr) -> sp.Expr:
 Progress = Callable[[str], None]
 
 
+def _ambient_witness(res: ZeroTest, P: dict, xi) -> str:
+    """The witness of a residual decided in the parametrization, as a point of the states
+    (ξ = P(η) evaluated), for the message."""
+    if res.point is None:
+        return ""
+    pt = {k: sp.Float(str(val), 30) for k, val in res.point.items()}
+    values = []
+    for s in xi:
+        e = P.get(s, s)
+        try:
+            values.append(f"{s} = {float(sp.N(e.xreplace(pt), 20)):.6g}")
+        except (TypeError, ValueError):
+            return res.witness()
+    return f"at the point of the manifold {', '.join(values)}: value ≈ {mpmath.nstr(res.value, 8)}"
+
+
+def _check_tangent(space: StateSpace, xi, F, seed: int, say: Progress) -> list[str]:
+    """F tangent to M: d/dt c(ξ) = Dc(ξ)·F(ξ, v) ≡ 0 on M for every constraint c of every
+    block (SO(3): RᵀR' skew), decided through the parametrization; a FlatnessError names
+    the failing constraint."""
+    _, P = space.parametrization()
+    index = {s: j for j, s in enumerate(xi)}
+    failures, methods = [], []
+    for name, c in space.constraints():
+        rate = sp.Add(*(sp.diff(c, q) * F[index[q]] for q in c.free_symbols if q in index))
+        res = test_zero(rate.xreplace(P), seed=seed)
+        if res.zero:
+            methods.append(res.method)
+        else:
+            failures.append(f"d/dt {name} = {readable(rate)} ≠ 0 on the manifold")
+    if failures:
+        raise FlatnessError("F is not tangent to the state manifold (the model leaves it):\n  " + "\n  ".join(failures))
+    say(f"F tangent to the manifold ({len(space.constraints())} constraints)")
+    return methods
+
+
+def _check_inverse(space: StateSpace, cert: Certificate, seed: int, say: Progress) -> list[str]:
+    """A user-given Φ⁻¹: Φ(Φ⁻¹(z)) ≡ z, and Φ⁻¹(z) on M (c(Φ⁻¹(z)) ≡ 0); a
+    FlatnessError names the failing component. (That it is the branch through the
+    operating point is checked numerically when the coordinates are compiled.)"""
+    back = dict(zip(space.xi, cert.inverse, strict=True))
+    failures, methods = [], []
+    for i, (phi, z) in enumerate(zip(cert.coordinates, cert.inverse_symbols, strict=True)):
+        res = test_zero(phi.xreplace(back) - z, seed=seed + i)
+        if res.zero:
+            methods.append(res.method)
+        else:
+            where = res.witness()
+            failures.append(f"Φ{i + 1}(Φ⁻¹(z)) − {z} = {res.residual}" + (f" (≠ 0 {where})" if where else ""))
+    for name, c in space.constraints():
+        res = test_zero(c.xreplace(back), seed=seed)
+        if res.zero:
+            methods.append(res.method)
+        else:
+            failures.append(f"{name} at Φ⁻¹(z) = {res.residual} ≠ 0: Φ⁻¹ leaves the manifold")
+    if failures:
+        raise FlatnessError("the given inverse fails:\n  " + "\n  ".join(failures))
+    say("inverse Φ⁻¹ verified")
+    return methods
+
+
 def verify(
     system: ContinuousSystem, cert: Certificate, *, seed: int = 0, progress: Progress | None = None
 ) -> VerifiedCertificate:
@@ -378,9 +459,20 @@ def verify(
     F = extended_vector_field(system, cert)
     D = sp.Matrix(phi).jacobian(xi)
     L = [sp.Add(*(D[i, j] * F[j] for j in range(len(xi)))) for i in range(len(phi))]
-    state_like = set(xi) | set(v)
-    fitter = _Fitter(D, xi, v, system.parameters, seed)
     methods: list[str] = []
+    coords, P = xi, {}
+    L_ambient = L
+    space = StateSpace(xi, system.manifolds)
+    if system.manifolds:
+        # on M only: through a rational parametrization ξ = P(η) of (a dense part of) M, the
+        # identity and the tangency of F become identities of rational functions of η
+        methods += _check_tangent(space, xi, F, seed, say)
+        coords, P = space.parametrization()
+        L_ambient = L
+        L = [e.xreplace(P) for e in L]
+        D = sp.Matrix([e.xreplace(P) for e in phi]).jacobian(coords)
+    state_like = set(coords) | set(v)
+    fitter = _Fitter(D, coords, v, system.parameters, seed)
 
     B_rows, bad_B = [], []
     for i, Li in enumerate(L):
@@ -393,7 +485,8 @@ def verify(
             else:
                 ok = test_zero(b - c, seed=seed + i) if c is not b else ZeroTest(True, "symbolic", c)
             if not ok.zero:
-                bad_B.append(f"{_component(i, phi[i])}: ∂(dz{i + 1}/dt)/∂{vj} = {readable(b)} is not constant")
+                shown_b = sp.diff(L_ambient[i], vj) if P else b  # in the states, not the parametrization
+                bad_B.append(f"{_component(i, phi[i])}: ∂(dz{i + 1}/dt)/∂{vj} = {readable(shown_b)} is not constant")
             else:
                 methods.append(ok.method)
             row.append(c)
@@ -414,17 +507,19 @@ def verify(
     for i, (rest, a) in enumerate(zip(rests, fits, strict=True)):
         if a is None:
             failures.append(
-                f"{_component(i, phi[i])}: dz{i + 1}/dt − (Bv){i + 1} = {readable(rest)} "
+                f"{_component(i, phi[i])}: dz{i + 1}/dt − (Bv){i + 1} = {readable(L_ambient[i] - Bv[i] if P else rest)} "
                 "is not a constant linear combination of the coordinates"
             )
             A_rows.append([sp.Integer(0)] * len(phi))
             continue
         A_rows.append(a)
-        res = test_zero(rest - sum((c * p for c, p in zip(a, phi, strict=True)), sp.Integer(0)), seed=seed + i)
+        combo = sum((c * p for c, p in zip(a, phi, strict=True)), sp.Integer(0))
+        res = test_zero(rest - (combo.xreplace(P) if system.manifolds else combo), seed=seed + i)
         if not res.zero:
-            where = res.witness()
+            where = _ambient_witness(res, P, xi) if P else res.witness()
+            residual = readable(L_ambient[i] - Bv[i] - combo) if P else res.residual
             failures.append(
-                f"{_component(i, phi[i])}: residual = {res.residual}"
+                f"{_component(i, phi[i])}: residual = {residual}"
                 + (f" (≠ 0 {where})" if where else "")
                 + ("" if res.method == "symbolic" else f" [{res.method}]")
             )
@@ -444,6 +539,8 @@ def verify(
         sp.expand(sum(sp.nsimplify(c, rational=True, tolerance=1e-12) * p for c, p in zip(row, phi, strict=True)))
         for row in structure.L
     )
+    if cert.inverse:
+        methods += _check_inverse(space, cert, seed, say)
     say("chart boundary")
     boundary = chart_boundary(system, cert, F)
     return VerifiedCertificate(

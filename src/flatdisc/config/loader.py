@@ -22,6 +22,7 @@ from ..io.limits import MAX_RUN_SUBSTEPS, MAX_SUBSTEPS, require_states, require_
 from ..io.progress import StderrProgress
 from ..maps import Alpha, Custom, DiscretizationMap, Exact
 from ..model.expressions import parse_expression
+from ..model.manifold import KINDS, ON_MANIFOLD_TOL, Manifold, manifold_dimension
 from ..model.system import (
     Certificate,
     ContinuousSystem,
@@ -29,6 +30,7 @@ from ..model.system import (
     model_expressions,
     with_parameter_values,
 )
+from .definitions import Definitions
 from .plan_table import plan_table
 from .problem import Problem, SimulationSpec
 from .reader import Reader, check_numbers, declare, declare_states_inputs, read_header, read_toml
@@ -52,6 +54,7 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
     root.only(
         "name",
         "parameters",
+        "definitions",
         "system",
         "linearization",
         "discretization",
@@ -64,16 +67,25 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
     name, params, h_symbol = read_header(root, taken)
 
     sys_t = root.table("system")
-    sys_t.only("states", "inputs", "dynamics", "operating_point", "state_units", "input_units")
+    sys_t.only("states", "inputs", "dynamics", "operating_point", "state_units", "input_units", "manifolds")
     x, u = declare_states_inputs(sys_t, taken)
     require_states(len(x), sys_t.where("states"), what="n")  # before any expression is parsed
-    f = sys_t.exprs("dynamics", {s.name: s for s in (*x, *u, *params)}, length=len(x))
+    manifolds = _manifolds(sys_t, x)
 
     lin = root.table("linearization")
-    lin.only("compensator_states", "new_inputs", "compensator_dynamics", "feedback", "coordinates", "flat_outputs")
+    lin.only(
+        "compensator_states", "new_inputs", "compensator_dynamics", "feedback", "coordinates", "flat_outputs", "inverse"
+    )
     op = sys_t.numbers("operating_point", default=None)
     if "coordinates" not in lin.data:
-        return _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, source)
+        if manifolds:
+            raise ConfigError(
+                f"{sys_t.where('manifolds')}: a certificate cannot be derived from flat outputs for states on a "
+                "manifold yet; give [linearization] compensator_states, feedback, coordinates (and inverse)"
+            )
+        defs = Definitions(root.table("definitions", required=False), taken)
+        f = defs.exprs(sys_t, "dynamics", {s.name: s for s in (*x, *u, *params)}, length=len(x))
+        return _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, source, defs)
     if "flat_outputs" in lin.data:
         raise ConfigError(
             f"{lin.where('flat_outputs')}: give either a full certificate (coordinates, feedback, ...) or "
@@ -81,17 +93,35 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
         )
     y = declare(lin, "compensator_states", lin.str_list("compensator_states", required=False), taken)
     v = declare(lin, "new_inputs", lin.str_list("new_inputs", length=len(u)), taken)
+    z: tuple[sp.Symbol, ...] = ()
+    if "inverse" in lin.data:
+        coords = lin.data.get("coordinates")
+        count = len(coords) if isinstance(coords, list) else 0
+        z = declare(lin, "inverse", [f"z{i + 1}" for i in range(count)], dict(taken))
+        clash = [s.name for s in z if s.name in taken]
+        if clash:
+            raise ConfigError(
+                f"{lin.where('inverse')}: the inverse is written in z1…z{count}; rename the symbol {clash[0]}"
+            )
+        taken.update({s.name: s for s in z})
+    defs = Definitions(root.table("definitions", required=False), taken)
+    f = defs.exprs(sys_t, "dynamics", {s.name: s for s in (*x, *u, *params)}, length=len(x))
+    nz = manifold_dimension(len(x), manifolds) + len(y)
     xi_syms = {s.name: s for s in (*x, *y, *params)}
     fb_syms = {**xi_syms, **{s.name: s for s in v}}
-    g = lin.exprs("compensator_dynamics", fb_syms, length=len(y), required=bool(y)) or ()
-    psi = lin.exprs("feedback", fb_syms, length=len(u))
-    phi = lin.exprs("coordinates", xi_syms, length=len(x) + len(y))
-    system = ContinuousSystem(x, u, f, params, op, name=name)
-    cert = Certificate(y, v, g, psi, phi)
+    g = defs.exprs(lin, "compensator_dynamics", fb_syms, length=len(y), required=bool(y)) or ()
+    psi = defs.exprs(lin, "feedback", fb_syms, length=len(u))
+    phi = defs.exprs(lin, "coordinates", xi_syms, length=nz)
+    inverse: tuple[sp.Expr, ...] = ()
+    if z:
+        zp = {**{s.name: s for s in z}, **{p.name: p for p in params}}
+        inverse = defs.exprs(lin, "inverse", zp, length=len(x) + len(y))
+    system = ContinuousSystem(x, u, f, params, op, name=name, manifolds=manifolds)
+    cert = Certificate(y, v, g, psi, phi, inverse, z)
     return _finish(root, system, cert, h_symbol, taken, name, source)
 
 
-def _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, source) -> Problem:
+def _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, source, defs) -> Problem:
     """A config with ``[linearization] flat_outputs`` only: derive the certificate."""
     if "flat_outputs" not in lin.data:
         raise ConfigError(f"{lin.where('coordinates')}: missing key (give a full certificate or flat_outputs)")
@@ -99,7 +129,7 @@ def _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, so
         if key in lin.data:
             raise ConfigError(f"{lin.where(key)}: not used with flat_outputs alone (the certificate is derived)")
     syms = {s.name: s for s in (*x, *u, *params)}
-    phi = lin.exprs("flat_outputs", syms, length=len(u))
+    phi = defs.exprs(lin, "flat_outputs", syms, length=len(u))
     system = ContinuousSystem(x, u, f, params, None, name=name)
     derivation = derive(system, phi, progress=StderrProgress(f"{source}: derive"))
     cert = derivation.certificate.certificate
@@ -125,6 +155,60 @@ def _from_flat_outputs(root, lin, x, u, f, params, op, h_symbol, taken, name, so
     system = ContinuousSystem(x, u, f, params, op, name=name)
     problem = _finish(root, system, cert, h_symbol, taken, name, source)
     return dataclasses.replace(problem, derived=True)
+
+
+def _manifolds(sys_t: Reader, x: tuple[sp.Symbol, ...]) -> tuple[Manifold, ...]:
+    """``[system] manifolds = [{ kind = "SO3", states = [...] }, …]``: blocks of states on a
+    manifold (SO3: the entries of R row-major; S1: (cos θ, sin θ); S2; S3: a unit quaternion)."""
+    raw = sys_t.get("manifolds", [])
+    if not isinstance(raw, list):
+        raise ConfigError(f"{sys_t.where('manifolds')}: expected a list of tables {{ kind = ..., states = [...] }}")
+    names = {s.name: s for s in x}
+    out: list[Manifold] = []
+    used: set[str] = set()
+    for i, item in enumerate(raw):
+        where = sys_t.where("manifolds", i)
+        if not isinstance(item, Mapping):
+            raise ConfigError(f"{where}: expected a table {{ kind = ..., states = [...] }}")
+        tab = Reader(sys_t.source, item, f"{sys_t.section}.manifolds[{i}]")
+        tab.only("kind", "states")
+        kind = tab.get("kind")
+        if kind not in KINDS:
+            raise ConfigError(f"{where}: kind {kind!r} is not one of {', '.join(KINDS)}")
+        states = tab.str_list("states", length=KINDS[kind][0])
+        for j, q in enumerate(states):
+            if q not in names:
+                raise ConfigError(f"{tab.where('states', j)}: '{q}' is not a state of [system] states")
+            if q in used:
+                raise ConfigError(f"{tab.where('states', j)}: '{q}' is already in a manifold block")
+            used.add(q)
+        out.append(Manifold(kind, tuple(names[q] for q in states)))
+    return tuple(out)
+
+
+def _on_manifold(where: str, values: tuple[float, ...], x: tuple[sp.Symbol, ...], manifolds) -> tuple[float, ...]:
+    """``values`` (x or (x, y)) with each manifold block projected onto its manifold to
+    rounding; a block off it by more than ON_MANIFOLD_TOL is a ConfigError."""
+    import numpy as np
+
+    if not manifolds or values is None:
+        return values
+    out = np.array(values, dtype=float)
+    index = {s: i for i, s in enumerate(x)}
+    for b in manifolds:
+        idx = [index[q] for q in b.states]
+        q = out[idx]
+        defect = float(b.defect(q))
+        det = b.det_defect(q)
+        if not defect <= ON_MANIFOLD_TOL or (det is not None and not float(det) <= ON_MANIFOLD_TOL):
+            what = "‖RᵀR − I‖ = " if b.kind == "SO3" else "|‖q‖ − 1| = "
+            extra = f", det R = {float(np.linalg.det(q.reshape(3, 3))):.6g}" if b.kind == "SO3" else ""
+            raise ConfigError(
+                f"{where}: the {b.kind} block ({', '.join(map(str, b.states))}) is not on the manifold: "
+                f"{what}{defect:.3g}{extra} (tolerance {ON_MANIFOLD_TOL:g})"
+            )
+        out[idx] = b.project(q)
+    return tuple(float(c) for c in out)
 
 
 def _check_sizes(root: Reader, n: int, m: int, r: int, note: str = "") -> None:
@@ -225,6 +309,7 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
     """The sections after [linearization]: discretization, reference, controller, simulation."""
     x, u, params, op = system.states, system.inputs, system.parameters, system.operating_point
     y = cert.compensator_states
+    nz = system.dim + len(y)  # the dimension of z (counted on the manifold)
     require_states(len(x) + len(y), f"{source}: [linearization] compensator_states")  # before any verification
     check_parameter_values(model_expressions(system, cert, source), params)  # k = 0 in v/k: named here
     sys_t = root.table("system")
@@ -240,8 +325,11 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
         h: float | sp.Symbol = h_symbol
     else:
         h = disc.number("h", positive=True)
-        _check_step_range(disc, h, len(x) + len(y), len(u))
-    dmap = _map(disc, len(x) + len(y))
+        _check_step_range(disc, h, nz, len(u))
+    dmap = _map(disc, nz)
+    if system.manifolds and op is not None:
+        op = _on_manifold(sys_t.where("operating_point"), op, x, system.manifolds)
+        system = dataclasses.replace(system, operating_point=op)
     _check_operating_point(sys_t, system, cert)
 
     reference, reference_plan = None, False
@@ -265,8 +353,12 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
             where = [ref.where("flat_outputs", i) for i in range(len(reference))]
             reference = with_parameter_values(zip(where, reference), params, what="a reference evaluated in t")
 
-    controller = _controller(root.table("controller", required=False), len(u), len(x) + len(y))
+    controller = _controller(root.table("controller", required=False), len(u), nz)
     simulation = _simulation(root.table("simulation", required=False), len(x), len(y))
+    if simulation is not None and system.manifolds:
+        sim_t = root.table("simulation")
+        x0 = _on_manifold(sim_t.where("initial_state"), simulation.initial_state, x, system.manifolds)
+        simulation = dataclasses.replace(simulation, initial_state=x0)
     if simulation is not None and not isinstance(h, sp.Symbol):
         steps = simulation.horizon / h
         require_steps(steps, f"{source}: [simulation] horizon {simulation.horizon:g} s with h = {h:g}")
@@ -285,6 +377,8 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
     state_units = tuple(sys_t.str_list("state_units", required=False, length=len(x))) or None
     input_units = tuple(sys_t.str_list("input_units", required=False, length=len(u))) or None
     plan = None
+    if "plan" in root.data and system.manifolds:
+        raise ConfigError(f"{source}: [plan] is not supported for states on a manifold yet; remove the table")
     if "plan" in root.data:
         if isinstance(h, sp.Symbol):
             raise ConfigError(f"{source}: [plan] needs a numeric step h")
@@ -541,10 +635,14 @@ def _check_operating_point(sys_t: Reader, system: ContinuousSystem, cert: Certif
                     f"{where} is on the chart boundary: the factor {sp.sstr(d)} of a denominator of {key} is "
                     f"{value.real:.3g} there (move it off {sp.sstr(d)} = 0)"
                 )
-    J = np.empty((len(xi), len(xi)))
+    J = np.empty((len(cert.coordinates), len(xi)))
     for i, phi in enumerate(cert.coordinates):
         for j, s in enumerate(xi):
             J[i, j] = number(sp.diff(phi, s)).real
+    if system.manifolds:  # DΦ on the tangent space: DΦ·T(ξ)
+        from ..model.manifold import StateSpace
+
+        J = J @ StateSpace(xi, system.manifolds).tangent(np.array(op, dtype=float))
     sigma = np.linalg.svd(J, compute_uv=False) if np.isfinite(J).all() else np.array([math.nan])
     if not np.isfinite(sigma).all() or sigma.min() <= 1e-13 * sigma.max():
         raise ConfigError(

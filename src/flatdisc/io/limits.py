@@ -47,6 +47,7 @@ MAX_SUBSTEPS = 10_000  # sweep --substeps; [simulation] plant = { method = "rk4"
 MAX_RUN_SUBSTEPS = 50_000_000  # run/plan with the RK4 plant: steps × substeps (~1–2 min of scalar RK4)
 MAX_COMPARE_STEPS = 150_000  # compare: steps of the finest level (seed, 10 levels: 102,400 steps, ~1 min)
 MAX_COMPARE_LEVELS = 10  # compare --levels
+MAX_DEFINITIONS = 200  # [definitions]: named subexpressions (each substituted fully)
 MAX_STATES = 64  # n + r for symbolic verification (check + build of a 64-state chained system ~4 s CPU)
 MAX_ANALYZE_STATES = 8  # analyze: states of the discrete system tested (8-chain ~35 s)
 MAX_PLAN_STEPS = 200_000  # plan: the sparse direct solve stays within seconds and ~1 GB
