@@ -228,6 +228,8 @@ def test_configs_give_the_same_certificate_and_inverse(path, monkeypatch):
     point = problem.system.operating_point
     if point is None and problem.simulation is not None:
         point = tuple(problem.simulation.initial_state) + tuple(problem.simulation.initial_compensator)
+    if vc.system.manifolds:
+        return  # states on a manifold: Φ is not square, its inverse is given (tests/test_manifold.py)
     values = vc.system.parameter_values()
     phi = [p.subs(values) for p in vc.phi]
     _same_closed_form(phi, list(vc.xi), full_operating_point(vc, point))

@@ -16,6 +16,7 @@ operating point. Every square-root argument and every denominator becomes a
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -288,3 +289,51 @@ def solve_closed_form(
     numeric = tuple(best_num[x] for x in xi)
     symbolic = tuple(best[x] for x in xi)
     return ClosedForm(symbolic, tuple(back), () if numeric == symbolic else numeric)
+
+
+def _domain_guards(exprs: Sequence[sp.Expr]) -> list[Guard]:
+    """The guards of given expressions: every non-constant denominator ≠ 0 and every
+    argument of an even root (b^(p/q), q even) ≥ 0, each once."""
+    found: dict[tuple[sp.Expr, str], Guard] = {}
+    for e in exprs:
+        for node in sp.preorder_traversal(e):
+            if not node.is_Pow or node.base.is_number:
+                continue
+            if node.exp.is_Rational and not node.exp.is_Integer and node.exp.q % 2 == 0:
+                found.setdefault((node.base, "nonnegative"), Guard(node.base, "nonnegative"))
+            if node.exp.is_negative:
+                found.setdefault((node.base, "nonzero"), Guard(node.base, "nonzero"))
+    return list(found.values())
+
+
+def given_closed_form(
+    inverse: Sequence[sp.Expr],
+    phi: Sequence[sp.Expr],
+    xi: Sequence[sp.Symbol],
+    z: Sequence[sp.Symbol],
+    operating_point: Sequence[float] | None,
+) -> ClosedForm:
+    """A closed-form Φ⁻¹ given by the user (verified symbolically to satisfy Φ∘Φ⁻¹ = id
+    and to land on the state manifold): its guards, and — where an operating point ξ₀
+    is known — the check that it is the branch through it, Φ⁻¹(Φ(ξ₀)) = ξ₀ (to the
+    round-trip tolerance), else a ConfigError."""
+    from ..errors import ConfigError
+
+    inverse = tuple(inverse)
+    if operating_point is not None:
+        point = dict(zip(xi, map(float, operating_point), strict=True))
+        try:
+            exact = {x: sp.Float(c, 30) for x, c in point.items()}
+            zval = {zi: sp.Float(complex(p.xreplace(exact).evalf(30)).real, 30) for zi, p in zip(z, phi, strict=True)}
+            back = [complex(e.xreplace(zval).evalf(30)) for e in inverse]
+        except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+            back = [complex(math.nan)] * len(inverse)
+        scale = 1 + max(abs(c) for c in point.values())
+        err = max((abs(b - point[x]) for b, x in zip(back, xi, strict=True)), default=0.0)
+        if not err <= ROUND_TRIP_TOL * scale:
+            shown = ", ".join(f"{x} = {b.real:.6g}" for b, x in zip(back, xi, strict=True))
+            raise ConfigError(
+                "[linearization] inverse is not the branch of Φ⁻¹ through the operating point: "
+                f"Φ⁻¹(Φ(ξ₀)) gives {shown} (off by {err:.3g}); give the inverse of that branch"
+            )
+    return ClosedForm(inverse, tuple(_domain_guards(inverse)))

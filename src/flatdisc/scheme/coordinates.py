@@ -17,8 +17,9 @@ import sympy as sp
 
 from ..certificate.verify import VerifiedCertificate
 from ..errors import ConfigError
+from ..model.manifold import StateSpace
 from .codegen import VectorFunction
-from .inverse import PhiInverse, solve_closed_form
+from .inverse import PhiInverse, given_closed_form, solve_closed_form
 from .kernel import StepKernel
 
 INVERSE_METHODS = ("auto", "closed-form", "newton")
@@ -52,9 +53,12 @@ class Coordinates:
         flat_fn: VectorFunction,
         inverse: PhiInverse,
         operating_point: tuple[float, ...] | None,
+        space: StateSpace | None = None,
     ) -> None:
         self.xi, self.z_syms = tuple(xi), tuple(z_syms)
-        self.n = len(self.xi)
+        self.n = len(self.xi)  # ambient entries of ξ
+        self.nz = len(self.z_syms)  # coordinates z (the dimension of the state manifold)
+        self.space = space if space is not None else StateSpace(self.xi, ())
         self.phi_fn, self.jac_fn, self.flat_fn = phi_fn, jac_fn, flat_fn
         self.inverse, self.operating_point = inverse, operating_point
         self._kernels: dict[tuple[bytes, bytes], StepKernel] = {}
@@ -70,7 +74,9 @@ class Coordinates:
             raise ConfigError(f"inverse must be 'auto', 'closed-form' or 'newton', not {inverse!r}")
         values = vc.system.parameter_values()
         xi = tuple(vc.xi)
-        z_syms = sp.symbols(f"z1:{len(xi) + 1}", real=True)
+        cert = vc.certificate
+        space = StateSpace(xi, vc.system.manifolds)
+        z_syms = cert.inverse_symbols or sp.symbols(f"z1:{len(vc.phi) + 1}", real=True)
         phi = [p.subs(values) for p in vc.phi]
         phi_fn = VectorFunction([xi], phi, name="phi")
         jac_fn = VectorFunction([xi], list(sp.Matrix(phi).jacobian(xi)), name="dphi")
@@ -78,23 +84,29 @@ class Coordinates:
         point = full_operating_point(vc, operating_point)
         closed = None
         if inverse != "newton":
-            closed = solve_closed_form(phi, xi, z_syms, point)
+            if cert.inverse:
+                closed = given_closed_form([e.subs(values) for e in cert.inverse], phi, xi, z_syms, point)
+            elif space.is_euclidean:  # the solver needs as many equations as unknowns
+                closed = solve_closed_form(phi, xi, z_syms, point)
             if closed is None and inverse == "closed-form":
                 raise ConfigError("no closed-form inverse of Φ on the branch through the operating point")
-        return cls(xi, z_syms, phi_fn, jac_fn, flat_fn, PhiInverse(phi_fn, jac_fn, z_syms, closed), point)
+        inv = PhiInverse(phi_fn, jac_fn, z_syms, closed, space=space)
+        return cls(xi, z_syms, phi_fn, jac_fn, flat_fn, inv, point, space)
 
     def with_inverse(self, inverse: PhiInverse) -> Coordinates:
         """The same Φ, DΦ, L·Φ with another Φ⁻¹ (and kernels of their own)."""
-        return Coordinates(self.xi, self.z_syms, self.phi_fn, self.jac_fn, self.flat_fn, inverse, self.operating_point)
+        return Coordinates(
+            self.xi, self.z_syms, self.phi_fn, self.jac_fn, self.flat_fn, inverse, self.operating_point, self.space
+        )
 
     def phi(self, xi: np.ndarray) -> np.ndarray:
         """z = Φ(ξ)."""
         return self.phi_fn(xi)
 
     def jacobian(self, xi: np.ndarray) -> np.ndarray:
-        """DΦ(ξ), shape (…, n, n)."""
+        """DΦ(ξ), shape (…, n_z, n) (ambient: on a manifold, DΦ·T(ξ) is the square one)."""
         xi = np.asarray(xi, dtype=float)
-        return self.jac_fn(xi).reshape(xi.shape[:-1] + (self.n, self.n))
+        return self.jac_fn(xi).reshape(xi.shape[:-1] + (self.nz, self.n))
 
     def flat_outputs(self, xi: np.ndarray) -> np.ndarray:
         """The continuous flat outputs L·Φ(ξ)."""

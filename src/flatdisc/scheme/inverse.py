@@ -25,7 +25,8 @@ import sympy as sp
 
 from ..chart_exit import ChartExit, codes
 from ..errors import ChartError
-from .closed_form import MAX_BRANCHES, ClosedForm, Guard, quadratic_root, solve_closed_form
+from ..model.manifold import StateSpace
+from .closed_form import MAX_BRANCHES, ClosedForm, Guard, given_closed_form, quadratic_root, solve_closed_form
 from .codegen import VectorFunction
 from .tolerances import (
     ARMIJO,
@@ -45,6 +46,7 @@ __all__ = [
     "ClosedForm",
     "Guard",
     "PhiInverse",
+    "given_closed_form",
     "quadratic_root",
     "solve_closed_form",
 ]
@@ -114,10 +116,14 @@ class PhiInverse:
         *,
         tol: float = NEWTON_TOL,
         maxiter: int = NEWTON_MAXITER,
+        space: StateSpace | None = None,
     ) -> None:
         self.phi_fn = phi_fn
         self.jac_fn = jac_fn
-        self.n = phi_fn.size
+        self.nz = phi_fn.size  # z
+        self.n = phi_fn.arg_sizes[0] if space is None else space.N  # ξ (ambient)
+        # on a manifold Newton steps in the tangent coordinates η of T(ξ) and retracts
+        self.space = space if space is not None and not space.is_euclidean else None
         self.tol = tol
         self.maxiter = maxiter
         self.closed_form = closed_form
@@ -133,8 +139,8 @@ class PhiInverse:
         xi, ok, code = self.solve(z, guess)
         if not ok.all():
             idx = int(np.flatnonzero(~ok.reshape(-1))[0])
-            zflat = np.asarray(z, dtype=float).reshape(-1, self.n)
-            gflat = None if guess is None else np.broadcast_to(guess, zflat.shape).reshape(-1, self.n)
+            zflat = np.asarray(z, dtype=float).reshape(-1, self.nz)
+            gflat = None if guess is None else np.broadcast_to(guess, zflat.shape[:-1] + (self.n,)).reshape(-1, self.n)
             state = gflat[idx] if gflat is not None else zflat[idx]
             kind = ChartExit(int(code.reshape(-1)[idx]))
             text = self.explain(kind, zflat[idx], None if gflat is None else gflat[idx])
@@ -155,18 +161,19 @@ class PhiInverse:
         if guess is None:  # a chart exit of every sample, as the exported C returns it
             batch = z.shape[:-1]
             code = np.full(batch, ChartExit.NO_GUESS, dtype=np.int8)
-            return np.full(z.shape, np.nan), np.zeros(batch, dtype=bool), code, np.zeros(batch, dtype=bool)
+            return np.full(batch + (self.n,), np.nan), np.zeros(batch, dtype=bool), code, np.zeros(batch, dtype=bool)
         guess = np.asarray(guess, dtype=float)
-        point = self._newton_point(z, guess) if z.shape == (self.n,) and guess.shape == (self.n,) else None
+        one = z.shape == (self.nz,) and guess.shape == (self.n,) and self.space is None
+        point = self._newton_point(z, guess) if one else None
         if point is not None:
             return point
-        return self._newton(z, np.broadcast_to(guess, z.shape))
+        return self._newton(z, np.broadcast_to(guess, z.shape[:-1] + (self.n,)))
 
     def explain(self, code: ChartExit | int, z: np.ndarray, guess: np.ndarray | None = None) -> str:
         """The message of one failed sample: ``code`` as :meth:`solve` returned it for the
         point z (and guess); names the guard that failed, or how Newton failed."""
         code = ChartExit(int(code))
-        z = np.asarray(z, dtype=float).reshape(self.n)
+        z = np.asarray(z, dtype=float).reshape(self.nz)
         if code in (ChartExit.DISCRIMINANT, ChartExit.SINGULAR_INVERSE) and self._kinds:
             g = self._guards(z[None, :])[0]
             for j, kind in enumerate(self._kinds):
@@ -186,8 +193,8 @@ class PhiInverse:
         ``""`` where ``code`` is ``OK``."""
         code = np.asarray(code)
         out = np.full(code.shape, "", dtype=object)
-        zf = np.broadcast_to(np.asarray(z, dtype=float), code.shape + (self.n,))
-        gf = None if guess is None else np.broadcast_to(np.asarray(guess, dtype=float), zf.shape)
+        zf = np.broadcast_to(np.asarray(z, dtype=float), code.shape + (self.nz,))
+        gf = None if guess is None else np.broadcast_to(np.asarray(guess, dtype=float), code.shape + (self.n,))
         for idx in np.ndindex(code.shape):
             if code[idx] != ChartExit.OK:
                 out[idx] = self.explain(code[idx], zf[idx], None if gf is None else gf[idx])
@@ -220,7 +227,13 @@ class PhiInverse:
         code[ok & ~(res <= ROUND_TRIP_TOL * scale)] = ChartExit.BRANCH
 
     def _jac(self, xi):
-        return self.jac_fn(xi).reshape(xi.shape[:-1] + (self.n, self.n))
+        """DΦ(ξ), or on a manifold DΦ(ξ)·T(ξ): square, (…, n_z, n_z)."""
+        J = self.jac_fn(xi).reshape(xi.shape[:-1] + (self.nz, self.n))
+        return J if self.space is None else J @ self.space.tangent(xi)
+
+    def _move(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        """x − dx, or on a manifold the retraction x ⊕ (−dx) (a point of M for every dx)."""
+        return x - dx if self.space is None else self.space.retract(x, -dx)
 
     def _newton_point(self, z: np.ndarray, guess: np.ndarray):
         """The batched Newton iteration below for one point, on floats (the same tests and
@@ -313,7 +326,7 @@ class PhiInverse:
         for _ in range(POLISH_STEPS):
             if idx.size == 0:
                 break
-            trial = x[idx] - np.einsum("...ij,...j->...i", inv[idx], r[idx])
+            trial = self._move(x[idx], np.einsum("...ij,...j->...i", inv[idx], r[idx]))
             tr = self.phi_fn(trial) - zf[idx]
             tn = np.abs(tr).max(axis=-1)
             better = np.isfinite(tn) & (tn < norm[idx])
@@ -322,9 +335,11 @@ class PhiInverse:
             idx = a[norm[a] > 0.0]
 
     def _newton(self, z, guess):
-        shape = z.shape
-        zf = z.reshape(-1, self.n)
+        batch = z.shape[:-1]
+        zf = z.reshape(-1, self.nz)
         x = np.array(guess, dtype=float).reshape(-1, self.n)
+        if self.space is not None:  # start on the manifold
+            x = self.space.project(x)
         count = zf.shape[0]
         ok = np.zeros(count, dtype=bool)
         failed = np.zeros(count, dtype=bool)
@@ -333,7 +348,7 @@ class PhiInverse:
         scale = 1 + np.abs(zf).max(axis=-1)
         r = self.phi_fn(x) - zf
         norm = np.abs(r).max(axis=-1)
-        last_inv = np.full((count, self.n, self.n), np.nan)  # for the polishing steps
+        last_inv = np.full((count, self.nz, self.nz), np.nan)  # for the polishing steps
         for _ in range(self.maxiter):
             ok |= (norm <= self.tol * scale) & ~failed
             active = ~ok & ~failed
@@ -364,7 +379,7 @@ class PhiInverse:
                 p = np.flatnonzero(pending)
                 if p.size == 0:
                     break
-                trial = x[idx[p]] - t[p, None] * dx[p]
+                trial = self._move(x[idx[p]], t[p, None] * dx[p])
                 tr = self.phi_fn(trial) - zf[idx[p]]
                 tn = np.abs(tr).max(axis=-1)
                 accept = np.isfinite(tn) & (tn < (1 - ARMIJO * t[p]) * norm[idx[p]])
@@ -381,5 +396,4 @@ class PhiInverse:
         code[~ok & ~failed] = ChartExit.NEWTON
         self._polish(x, r, norm, zf, last_inv, ok)
         x[~ok] = np.nan
-        batch = shape[:-1]
-        return x.reshape(shape), ok.reshape(batch), code.reshape(batch), stalled.reshape(batch)
+        return x.reshape(batch + (self.n,)), ok.reshape(batch), code.reshape(batch), stalled.reshape(batch)

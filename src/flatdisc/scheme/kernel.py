@@ -79,23 +79,26 @@ class StepKernel:
         xi, v = list(coords.xi), list(v)
         n, m = len(xi), len(v)
         phi = list(coords.phi_fn.exprs)
-        self.n, self.m = n, m
+        nz = len(phi)  # < n on a manifold: ξ holds ambient coordinates
+        self.n, self.m, self.nz = n, m, nz
         self.closed = coords.inverse.closed_form is not None
         prog = Program("flatdisc_step", [*xi, *v])
-        zs = [sp.Symbol(f"_z{i}") for i in range(n)]
-        ws = [sp.Symbol(f"_w{i}") for i in range(n)]
-        for i in range(n):
+        zs = [sp.Symbol(f"_z{i}") for i in range(nz)]
+        ws = [sp.Symbol(f"_w{i}") for i in range(nz)]
+        for i in range(nz):
             prog.local(zs[i], f"_z{i}")
             prog.local(ws[i], f"_w{i}")
         prog.assign(zs, phi)
-        zn, vn = [f"_z{i}" for i in range(n)], [prog.name_of(s) for s in v]
+        zn, vn = [f"_z{i}" for i in range(nz)], [prog.name_of(s) for s in v]
         lin = [f"_w{i} = {row}" for i, row in enumerate(linear_text(A_h, B_h, zn, vn))]
         prog.text(lin, lin)
-        wn = [f"_w{i}" for i in range(n)]
+        wn = [f"_w{i}" for i in range(nz)]
         self._linear = prog.compile("numpy", wn)
         self._linear_point = prog.compile("math", wn)
         self.newton: NewtonKernel | None = None
         if not self.closed:
+            if not coords.space.is_euclidean:  # Newton on a manifold: PhiInverse's retracted iteration
+                return
             try:
                 self.newton = NewtonKernel(coords, np.asarray(A_h, dtype=float), np.asarray(B_h, dtype=float))
             except Exception:  # no fused Newton kernel (e.g. DΦ singular at the reference points):
@@ -105,7 +108,7 @@ class StepKernel:
         to_w = dict(zip(coords.z_syms, ws, strict=True))
         ss = [sp.Symbol(f"_s{i}") for i in range(n)]
         gs = [sp.Symbol(f"_g{j}") for j in range(len(cf.guards))]
-        rs = [sp.Symbol(f"_r{i}") for i in range(n)]
+        rs = [sp.Symbol(f"_r{i}") for i in range(nz)]
         for group, name in ((ss, "_s"), (gs, "_g"), (rs, "_r")):
             for i, sym in enumerate(group):
                 prog.local(sym, f"{name}{i}")
@@ -127,13 +130,13 @@ class StepKernel:
             return out
 
         np_lines = [
-            f"_scale = 1.0 + {nested_max([f'numpy.abs(_w{i})' for i in range(n)])}",
-            f"_res = {nested_max([f'numpy.abs(_r{i} - _w{i})' for i in range(n)])}",
+            f"_scale = 1.0 + {nested_max([f'numpy.abs(_w{i})' for i in range(nz)])}",
+            f"_res = {nested_max([f'numpy.abs(_r{i} - _w{i})' for i in range(nz)])}",
             "_ok = " + " & ".join([*np_tests, f"(_res <= {ROUND_TRIP_TOL!r}*_scale)"]),
         ]
         py_lines = [
-            f"_tol = {ROUND_TRIP_TOL!r}*(1.0 + max({', '.join(f'abs(_w{i})' for i in range(n))}))",
-            "_ok = " + " and ".join([*py_tests, *(f"(abs(_r{i} - _w{i}) <= _tol)" for i in range(n))]),
+            f"_tol = {ROUND_TRIP_TOL!r}*(1.0 + max({', '.join(f'abs(_w{i})' for i in range(nz))}))",
+            "_ok = " + " and ".join([*py_tests, *(f"(abs(_r{i} - _w{i}) <= _tol)" for i in range(nz))]),
         ]
         prog.text(np_lines, py_lines)
         outs = [*(f"_s{i}" for i in range(n)), "_ok"]
@@ -164,7 +167,7 @@ class StepKernel:
             return np.broadcast_shapes(xi.shape[:-1], v.shape[:-1]), list(fn(*cols))
 
     def _stacked(self, batch: tuple[int, ...], columns: list) -> np.ndarray:
-        out = np.empty(batch + (self.n,))
+        out = np.empty(batch + (len(columns),))
         for j, col in enumerate(columns):
             out[..., j] = col
         return out

@@ -189,6 +189,7 @@ class DiscreteModel:
         self.scheme: Scheme = LiftedScheme(coords, linear, vc.v) if scheme is None else scheme
         self.h, self.map = linear.h, linear.map
         self.n_xi, self.n_v, self.n_u = coords.n, len(vc.v), vc.system.m
+        self.n_z = coords.nz  # = n_xi unless states lie on a manifold (ξ holds ambient coordinates)
 
     @classmethod
     def build(

@@ -118,12 +118,12 @@ def _result(
     nxi = model.n_xi
     count = len(sig.x_model)
     x_model, x_plant, y = sig.array("x_model", n), sig.array("x_plant", n), sig.array("y", nxi - n)
-    z, v = sig.array("z", nxi), sig.array("v", m)
+    z, v = sig.array("z", model.n_z), sig.array("v", m)
     flat_plant = model.flat_outputs(np.concatenate([x_plant, y], axis=1)).reshape(count, m)
     rel = np.linalg.norm(x_model - x_plant, axis=1) / np.maximum(np.linalg.norm(x_plant, axis=1), 1e-300)
     done = len(sig.z_raw)
     lin = model.linear
-    residual = np.abs(sig.array("z_raw", nxi) - (z[:done] @ lin.A_h.T + v @ lin.B_h.T)).max(axis=1)
+    residual = np.abs(sig.array("z_raw", model.n_z) - (z[:done] @ lin.A_h.T + v @ lin.B_h.T)).max(axis=1)
     return ClosedLoopResult(
         t=reference.t[:count],
         x_model=x_model,

@@ -205,12 +205,12 @@ class _Batch:
         """The maxima over the steps of :meth:`_merits` of the recorded samples of a batch of
         one, from their signals: the steps stacked as (K, 1, ·), so each step is the same
         (1, ·) arithmetic as at the step (the same values, bit for bit), done in one call."""
-        n, nxi = self.n, self.model.n_xi
+        n, nz = self.n, self.model.n_z
         for i, s in self.signals.items():
             k = len(s.v)
             if not k:
                 continue
-            z, z_raw = _steps(s.z[:k], nxi), _steps(s.z_raw, nxi)
+            z, z_raw = _steps(s.z[:k], nz), _steps(s.z_raw, nz)
             v = _steps(s.v, len(s.v[0]))
             pred, x_next = _steps(s.x_model[1:], n), _steps(s.x_plant[1:], n)
             res, rel = self._merits(z, v, z_raw, pred, x_next)
