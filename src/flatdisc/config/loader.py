@@ -111,6 +111,13 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
     fb_syms = {**xi_syms, **{s.name: s for s in v}}
     g = defs.exprs(lin, "compensator_dynamics", fb_syms, length=len(y), required=bool(y)) or ()
     psi = defs.exprs(lin, "feedback", fb_syms, length=len(u))
+    coords_raw = lin.data.get("coordinates")
+    if manifolds and isinstance(coords_raw, list) and len(coords_raw) != nz:
+        raise ConfigError(
+            f"{lin.where('coordinates')}: has {len(coords_raw)} entries, expected d + r = "
+            f"{nz - len(y)} + {len(y)} = {nz}: the dimension of the state manifold ({len(x)} ambient states less "
+            f"{len(x) - (nz - len(y))} constraints) plus the compensator states"
+        )
     phi = defs.exprs(lin, "coordinates", xi_syms, length=nz)
     inverse: tuple[sp.Expr, ...] = ()
     if z:

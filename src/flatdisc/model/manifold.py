@@ -190,7 +190,9 @@ class Manifold:
         if self.kind == "SO3":
             R = self._R(q)
             Om = np.swapaxes(R, -1, -2) @ self._R(qdot)
-            w = np.stack([Om[..., 2, 1] - Om[..., 1, 2], Om[..., 0, 2] - Om[..., 2, 0], Om[..., 1, 0] - Om[..., 0, 1]], -1)
+            w = np.stack(
+                [Om[..., 2, 1] - Om[..., 1, 2], Om[..., 0, 2] - Om[..., 2, 0], Om[..., 1, 0] - Om[..., 0, 1]], -1
+            )
             return (R @ _expm_so3(h * w / 2)).reshape(q.shape)
         w = qdot - (q * qdot).sum(axis=-1, keepdims=True) * q
         nw = np.sqrt((w**2).sum(axis=-1, keepdims=True))
@@ -358,5 +360,5 @@ class StateSpace:
         out = []
         for b in self.blocks:
             for name, c in zip(b.constraint_names(), b.constraints(), strict=True):
-                out.append((f"{b.kind} block {b.states[0]}…: {name}", c))
+                out.append((f"{b.kind} ({b.states[0]}, …, {b.states[-1]}): {name}", c))
         return out

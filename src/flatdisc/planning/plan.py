@@ -298,6 +298,10 @@ def plan(
     inconsistent input.
     """
     t_start = time.perf_counter()
+    if model.n_z != model.n_xi:
+        raise ConfigError(
+            f"plan: {model.certificate.system.name} has states on a manifold; planning on manifold models is not supported yet"
+        )
     if isinstance(start, PlanSpec):
         spec = start
     else:

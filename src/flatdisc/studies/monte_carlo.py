@@ -57,6 +57,27 @@ class Study:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+def _on_manifold(system, x0: np.ndarray, *, box: bool) -> np.ndarray:
+    """Initial states of a model with manifold blocks, on the manifold: a box drawn in the
+    ambient coordinates is projected block by block onto the manifold (the nearest rotation,
+    the nearest unit vector); given states must lie on it within ON_MANIFOLD_TOL (then they
+    are projected to rounding), else a ConfigError names the first that does not."""
+    from ..model.manifold import ON_MANIFOLD_TOL, StateSpace
+
+    space = StateSpace(system.states, system.manifolds)
+    if not box:
+        defect = np.maximum(space.defect(x0), space.det_defect(x0))
+        bad = np.flatnonzero(~(defect <= ON_MANIFOLD_TOL))
+        if bad.size:
+            i = int(bad[0])
+            raise ConfigError(
+                f"initial state {i} is off the state manifold by {defect[i]:.3g} (tolerance {ON_MANIFOLD_TOL:g}; "
+                f"{bad.size} of {len(x0)} states): give the manifold blocks ({', '.join(b.kind for b in system.manifolds)}) "
+                "as points of the manifold"
+            )
+    return space.project(x0)
+
+
 def read_initial_states(path: Path, n: int, r: int, names: list[str], comp_names: list[str]) -> np.ndarray:
     """Initial states from a CSV file: one per row, n values (x) or n + r values (x, y).
 
@@ -261,6 +282,8 @@ def run_study(
         else:
             y0 = np.broadcast_to(np.array(sim.initial_compensator, dtype=float), (len(x0), r))
         source = source or {"kind": "array", "samples": len(x0)}
+    if problem.system.manifolds:
+        x0 = _on_manifold(problem.system, x0, box=initial is None)
     _require_finite_start(model, x0, y0)
     plant_opts = {"method": sim.method, "rtol": sim.rtol, "atol": sim.atol}
     checked = list(range(min(int(check), len(x0)))) if integrator == "rk4" else []
