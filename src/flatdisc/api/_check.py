@@ -67,7 +67,17 @@ class CheckResult:
             f"certificate verified ({r['verification']}); chains {tuple(r['controllability_indices'])}",
             "flat outputs: " + ", ".join(r["flat_outputs"]),
             "chart boundary: " + (", ".join(f"{b} = 0" for b in r["chart_boundary"]) or "none"),
+            _manifold_head(r),
         )
+
+
+def _manifold_head(report: dict[str, Any]) -> str:
+    """The repr's line for a manifold model (nothing for the others)."""
+    m = report.get("state_manifold")
+    if m is None:
+        return ""
+    r = len(m["compensator_states"])
+    return f"state manifold {m['product']}, dimension {m['dim']} (+ {r} compensator state{'' if r == 1 else 's'})"
 
 
 def check(config: Config, *, progress: Callable[[str], None] | bool = True) -> CheckResult:

@@ -77,6 +77,8 @@ def check_report(problem: Problem, vc: VerifiedCertificate) -> dict[str, Any]:
         report["discrete_flat_outputs_in_states"] = [
             linear_form(r, [shown_expr(p, params) for p in vc.phi]) for r in rows
         ]
+    if problem.system.manifolds:  # only for manifold models: the report of the others is unchanged
+        report.update(manifold_report(problem, vc))
     return report
 
 
@@ -99,6 +101,8 @@ def format_check(report: dict[str, Any]) -> str:
         "  chart boundary: " + (", ".join(f"{b} = 0" for b in report["chart_boundary"]) or "none"),
         *(f"    ({note})" for note in report.get("chart_boundary_notes", ())),
     ]
+    if "state_manifold" in report:
+        lines[2:2] = manifold_lines(report)
     if "discrete_flat_outputs" in report:
         s = report["scheme"]
         label = ", ".join(f"{k} = {v}" for k, v in s.items() if k not in ("d1", "d2"))
@@ -112,3 +116,162 @@ def format_check(report: dict[str, Any]) -> str:
             "    in the states: " + ", ".join(report["discrete_flat_outputs_in_states"]),
         ]
     return "\n".join(lines)
+
+
+# -- manifold models ---------------------------------------------------------------------
+
+MANIFOLD_NAMES = {"SO3": "SO(3)", "S1": "S¹", "S2": "S²", "S3": "S³"}
+"""How a block kind is written in a printout."""
+
+_PARAMETRIZATION = {
+    "SO3": "Cayley's R = (I − η̂)⁻¹(I + η̂)",
+    "S1": "the inverse stereographic projection from −e₁",
+    "S2": "the inverse stereographic projection from −e₁",
+    "S3": "the inverse stereographic projection from −e₁",
+}
+
+
+def _plural(count: int, word: str) -> str:
+    return f"{count} {word}{'' if count == 1 else 's'}"
+
+
+def block_coordinates(kind: str, states: list[str]) -> str:
+    """What the ambient states of a block are, in their names."""
+    if kind == "SO3":
+        rows = ", ".join("[" + ", ".join(states[3 * i : 3 * i + 3]) + "]" for i in range(3))
+        return f"R = [{rows}] (row-major)"
+    if kind == "S1":
+        return f"({', '.join(states)}) = (cos θ, sin θ)"
+    if kind == "S3":
+        return f"({', '.join(states)}) a unit quaternion (w, x, y, z)"
+    return f"({', '.join(states)}) a unit vector"
+
+
+def block_constraints(kind: str, states: list[str]) -> str:
+    """The constraint equations of a block, in words."""
+    if kind == "SO3":
+        return "6 constraints RᵀR = I, and det R = +1"
+    return "1 constraint " + " + ".join(f"{q}²" for q in states) + " = 1"
+
+
+_SUPERSCRIPT = str.maketrans("0123456789", "⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def euclidean_factor(k: int) -> str:
+    """Rᵏ as text: R, R², R³, …, R¹²."""
+    return "R" if k == 1 else "R" + str(k).translate(_SUPERSCRIPT)
+
+
+def manifold_factors(
+    states: tuple[sp.Symbol, ...], manifolds, units: tuple[str, ...] | None = None
+) -> list[tuple[str, list[str]]]:
+    """The state manifold as a product, factor by factor in the order of the states:
+    (factor, its states). A manifold block is one factor (SO(3), S¹, S², S³) where its first
+    state stands; the other states form Euclidean factors Rᵏ of consecutive states of one
+    unit (one factor per run between blocks when there are no units): (r, v, R, ω) of a
+    quadrotor is R³ × R³ × SO(3) × R³."""
+    block_of = {q: b for b in manifolds for q in b.states}
+    out: list[tuple[str, list[str]]] = []
+    run: list[str] = []
+    run_unit: str | None = None
+
+    def flush() -> None:
+        if run:
+            out.append((euclidean_factor(len(run)), list(run)))
+            run.clear()
+
+    for i, s in enumerate(states):
+        b = block_of.get(s)
+        if b is not None:
+            flush()
+            run_unit = None
+            if s == b.states[0]:
+                out.append((MANIFOLD_NAMES[b.kind], [str(q) for q in b.states]))
+            continue
+        unit = units[i] if units and i < len(units) else ""
+        if run and unit != run_unit:
+            flush()
+        run.append(str(s))
+        run_unit = unit
+    flush()
+    return out
+
+
+def manifold_report(problem: Problem, vc: VerifiedCertificate) -> dict[str, Any]:
+    """The keys a manifold model adds to the check report: the blocks, the product and its
+    dimension counted on the manifold, n − Σ (k_b − d_b) (+ r compensator states = Σ κᵢ),
+    how the identity and the tangency of F were decided on M, and the given Φ⁻¹'s checks."""
+    system, cert = problem.system, vc.certificate
+    blocks = system.manifolds
+    factors = manifold_factors(system.states, blocks, problem.state_units)
+    constraints = sum(b.ambient_dim - b.dim for b in blocks)
+    r = len(cert.compensator_states)
+    out: dict[str, Any] = {
+        "state_manifold": {
+            "product": " × ".join(f for f, _ in factors),
+            "factors": [{"factor": f, "states": st} for f, st in factors],
+            "blocks": [
+                {
+                    "kind": b.kind,
+                    "states": [str(q) for q in b.states],
+                    "ambient_dim": b.ambient_dim,
+                    "dim": b.dim,
+                    "constraints": b.ambient_dim - b.dim,
+                    "coordinates": block_coordinates(b.kind, [str(q) for q in b.states]),
+                    "constraint_equations": block_constraints(b.kind, [str(q) for q in b.states]),
+                }
+                for b in blocks
+            ],
+            "ambient_entries": system.n,
+            "constraints": constraints,
+            "dim": system.dim,
+            "compensator_states": [str(y) for y in cert.compensator_states],
+            "extended_dim": system.dim + r,
+        },
+        "manifold_verification": {
+            "tangency": f"F tangent to M: d/dt g(ξ) = Dg·F ≡ 0 on M for the {_plural(constraints, 'constraint')} g(ξ) = 0",
+            "identity": "DΦ·F ≡ AΦ + Bv on M",
+            "parametrization": [f"{MANIFOLD_NAMES[b.kind]}: {_PARAMETRIZATION[b.kind]}" for b in blocks],
+            "method": vc.method,
+        },
+    }
+    if cert.inverse:
+        out["inverse"] = {
+            "given": True,
+            "verified": True,
+            "components": len(cert.inverse),
+            "checks": [
+                f"Φ(Φ⁻¹(z)) ≡ z ({len(cert.coordinates)} components)",
+                f"Φ⁻¹(z) on the manifold ({_plural(constraints, 'constraint')})",
+            ],
+        }
+    return out
+
+
+def manifold_lines(report: dict[str, Any]) -> list[str]:
+    """The printout lines of a manifold model (after the extended state)."""
+    m = report["state_manifold"]
+    r = len(m["compensator_states"])
+    comp = ""
+    if r:
+        chains = ", ".join(str(k) for k in report["controllability_indices"])
+        comp = (
+            f"; with {_plural(r, 'compensator state')} ({', '.join(m['compensator_states'])}):"
+            f" {m['extended_dim']} = chains ({chains})"
+        )
+    lines = [
+        f"  state manifold {m['product']}, dimension {m['dim']} = {m['ambient_entries']} ambient entries"
+        f" − {_plural(m['constraints'], 'constraint')}{comp}",
+    ]
+    for b in m["blocks"]:
+        lines.append(f"    {MANIFOLD_NAMES[b['kind']]}: {b['coordinates']}; {b['constraint_equations']}")
+    v = report["manifold_verification"]
+    lines.append(
+        f"  verified on the manifold, through the rational parametrization ξ = P(η) ({'; '.join(v['parametrization'])}):"
+    )
+    lines.append(f"    {v['tangency']}; {v['identity']}")
+    if "inverse" in report:
+        lines.append("    given inverse Φ⁻¹: " + "; ".join(report["inverse"]["checks"]))
+    where = "" if v["method"] == "symbolic" else " (where not symbolic)"
+    lines.append(f"    decided: {v['method']}{where}")
+    return lines
