@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def format_run(summ: dict, out: Path, *, figure: bool = True) -> str:
-    from ..studies.experiment import accuracy_line  # the RK4 plant's check against solve_ivp
+    from ..studies.experiment import accuracy_line, manifold_line  # the RK4 plant's check against solve_ivp
 
     state = "complete" if summ["complete"] else f"INCOMPLETE after {summ['steps_completed']} of {summ['steps']} steps"
     state += f", tracking {summ['verdict']}"
@@ -66,6 +66,7 @@ def format_run(summ: dict, out: Path, *, figure: bool = True) -> str:
             f"  eigenvalues of A_h + B_h K: {eig} (spectral radius {summ['spectral_radius']:.4g})",
             f"  flatness residual max: {summ['flatness_residual_max']:.3e}",
             f"  model error max: {summ['model_error_max_abs']:.3e} (relative {summ['relative_error_max']:.3e})",
+            *filter(None, [manifold_line(summ)]),
             f"  final tracking error |φ(x(T), y[N]) − φ*(T)|: {track}",
             f"  verdict: {summ['verdict']}: {summ['verdict_reason']}",
             *filter(None, [accuracy_line(summ)]),

@@ -18,7 +18,7 @@ from ..config import Problem
 from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
 from ..control.reference import DiscreteReference, discrete_reference
 from ..errors import ConfigError
-from ..figures.labels import reset_text
+from ..figures.labels import block_label, circle_angle, reset_text, zxy_angles
 from ..figures.render import discard_stale, png_or_warning
 from ..figures.run import figure_png
 from ..figures.text import shorten
@@ -26,6 +26,7 @@ from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
 from ..maps.names import scheme_name
 from ..model.display import shown_latex, shown_text
+from ..model.manifold import StateSpace
 from ..planning.plan import plan
 from ..scheme.lifted import DiscreteModel, discretize
 from ..simulation.chart_diagnosis import check_initial_state
@@ -194,6 +195,8 @@ def summary(exp: Experiment) -> dict[str, Any]:
             "tracking_error_previous_window_max": [float(c) if np.isfinite(c) else None for c in verdict.previous_max],
         },
     }
+    if p.system.manifolds:  # only manifold models gain the key: the others' summary is unchanged
+        out["manifold"] = manifold_summary(exp)
     if r.error is not None:
         out["error"] = {
             "type": type(r.error).__name__,
@@ -203,6 +206,88 @@ def summary(exp: Experiment) -> dict[str, Any]:
             "chart_exit": r.chart_exit.label if r.chart_exit else None,
         }
     return out
+
+
+def state_space(exp: Experiment) -> StateSpace:
+    """The plant's state space: x ∈ M with the system's manifold blocks (no compensator)."""
+    system = exp.problem.system
+    return StateSpace(system.states, system.manifolds)
+
+
+def _max(values: np.ndarray) -> float | None:
+    """The largest finite value (None when there is none: no step, or all blew up)."""
+    finite = np.asarray(values, dtype=float)
+    finite = finite[np.isfinite(finite)]
+    return float(finite.max()) if finite.size else None
+
+
+def held_model_states(exp: Experiment) -> np.ndarray:
+    """The state the model held at each sample: x[k] (the F_h step's output, or the initial
+    state at k = 0), except at a reset, where it takes the plant's x(kh)."""
+    r = exp.result
+    held = np.array(r.x_model, dtype=float, copy=True)
+    resets = [k for k in r.resets if k < len(held)]
+    held[resets] = r.x_plant[resets]
+    return held
+
+
+def manifold_summary(exp: Experiment) -> dict[str, Any]:
+    """summary.json's ``manifold`` (manifold models only): how far the states are off the
+    state manifold M, as :meth:`StateSpace.defect` (the largest over the blocks of
+    ‖RᵀR − I‖_F for SO(3), |‖q‖ − 1| for a sphere) and, with an SO(3) block,
+    :meth:`StateSpace.det_defect` (|det R − 1|), each the maximum over the samples:
+
+    - ``model_steps``: the outputs x[k] = F_h(ξ[k−1], v[k−1]), k ≥ 1, before any reset — what
+      the scheme itself produces;
+    - ``model_state``: every state the model held, its initial state and, after a reset
+      (``reset_every``), the plant's state it took;
+    - ``plant``: the plant x(kh) (solve_ivp or RK4 in the ambient coordinates drifts off M)."""
+    r = exp.result
+    space = state_space(exp)
+    has_so3 = any(b.kind == "SO3" for b in space.blocks)
+
+    def defects(x: np.ndarray) -> dict[str, float | None]:
+        out = {"defect_max": _max(space.defect(x)) if len(x) else None}
+        if has_so3:
+            out["det_defect_max"] = _max(space.det_defect(x)) if len(x) else None
+        return out
+
+    out: dict[str, Any] = {
+        "blocks": [{"kind": b.kind, "states": [str(q) for q in b.states]} for b in space.blocks],
+        "defect": "max over the blocks of ‖RᵀR − I‖_F (SO3) or |‖q‖ − 1| (S1, S2, S3)",
+    }
+    if has_so3:
+        out["det_defect"] = "max over the SO3 blocks of |det R − 1|"
+    return out | {
+        "model_steps": defects(r.x_model[1:]),
+        "model_state": defects(held_model_states(exp)),
+        "plant": defects(r.x_plant),
+    }
+
+
+def manifold_line(summ: dict[str, Any]) -> str | None:
+    """One line for the terminal: the manifold defects of ``summ`` (a summary), or None
+    for a model without manifold states."""
+    m = summ.get("manifold")
+    if not m:
+        return None
+
+    def num(x: float | None) -> str:
+        return "n/a" if x is None else f"{x:.2e}"
+
+    det = "det_defect" in m
+    parts = []
+    for key, label in (
+        ("model_steps", "model steps F_h"),
+        ("model_state", "model state (with resets)"),
+        ("plant", "plant"),
+    ):
+        d = m[key]
+        parts.append(f"{label} {num(d['defect_max'])}" + (f" / {num(d['det_defect_max'])}" if det else ""))
+    what = "max ‖RᵀR − I‖_F / |det R − 1|" if det else "max |‖q‖ − 1|"
+    if det and any(b["kind"] != "SO3" for b in m["blocks"]):
+        what = "max of ‖RᵀR − I‖_F, |‖q‖ − 1| / |det R − 1|"
+    return f"  manifold defect ({what}): " + ", ".join(parts)
 
 
 def _plant_summary(exp: Experiment) -> dict[str, Any]:
@@ -259,6 +344,7 @@ def trajectory_table(exp: Experiment) -> str:
         + [f"flat{i + 1}_ref" for i in range(m)]
         + ["relative_error", "reset"]
     )
+    extra_header, extra = manifold_columns(exp) if p.system.manifolds else ([], np.zeros((len(r.t), 0)))
     resets = set(r.resets)
     rows = []
     for k in range(len(r.t)):
@@ -268,8 +354,39 @@ def trajectory_table(exp: Experiment) -> str:
             + (list(r.u[k]) if has_u else [None] * len(us))
             + (list(r.v[k]) if has_u else [None] * len(vs))
             + [*r.z[k], *r.z_ref[k], *r.flat_plant[k], *r.flat_ref[k], r.relative_error[k], int(k in resets)]
+            + list(extra[k])
         )
-    return csv_text(header, rows)
+    return csv_text(header + extra_header, rows)
+
+
+def manifold_columns(exp: Experiment) -> tuple[list[str], np.ndarray]:
+    """trajectory.csv's columns after ``reset`` for a manifold model, of the model's x[k]
+    and the plant's x(kh): the Z-X-Y angles (roll, pitch, yaw in rad, principal values, see
+    :func:`~flatdisc.figures.labels.zxy_angles`) of each SO3 block, atan2(s, c) of each S1
+    block, then the manifold defect (and |det R − 1| with an SO3 block) of x[k] and x(kh)."""
+    r = exp.result
+    space = state_space(exp)
+    header: list[str] = []
+    cols: list[np.ndarray] = []
+    kinds = [b.kind for b in space.blocks]
+    for j, (b, idx) in enumerate(zip(space.blocks, space.block_index, strict=True)):
+        name = block_label(b.kind, [str(q) for q in b.states], kinds[:j].count(b.kind), kinds.count(b.kind))
+        for who, x in (("model", r.x_model), ("plant", r.x_plant)):
+            if b.kind == "SO3":
+                angles = zxy_angles(x[:, idx])
+                header += [f"{name}_{a}_zxy_{who}" for a in ("roll", "pitch", "yaw")]
+                cols += [angles[:, 0], angles[:, 1], angles[:, 2]]
+            elif b.kind == "S1":
+                header.append(f"{name}_{who}")
+                cols.append(circle_angle(x[:, idx]))
+    for who, x in (("model", r.x_model), ("plant", r.x_plant)):
+        header.append(f"manifold_defect_{who}")
+        cols.append(space.defect(x))
+    if "SO3" in kinds:
+        for who, x in (("model", r.x_model), ("plant", r.x_plant)):
+            header.append(f"det_defect_{who}")
+            cols.append(space.det_defect(x))
+    return header, np.stack(cols, axis=1)
 
 
 def figure_labels(exp: Experiment) -> dict[str, Any]:
