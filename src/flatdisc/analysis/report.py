@@ -22,7 +22,7 @@ import sympy as sp
 from ..certificate.verify import verify
 from ..config import Problem, from_dict
 from ..errors import ConfigError
-from ..io.limits import require_analyze_states
+from ..io.limits import MAX_ANALYZE_STATES, require_analyze_states
 from ..model.display import shown_text
 from ..model.expressions import parse_expression
 from .construction import construct_flat_output
@@ -31,6 +31,7 @@ from .flat_output import check_continuous_flat_output, check_discrete_flat_outpu
 from .forward_flatness import forward_flatness
 from .generic import numerical
 from .loader import OriginalProblem, discrete_from_dict, is_discrete, original_from_dict, read_toml
+from .manifold_report import analyze_manifold_problem, manifold_sizes, refusal_text
 from .schemes import SCHEMES, SYSTEMS, discretize_problem, printable_map
 from .step_certificate import step_certificate
 
@@ -56,7 +57,11 @@ def analyze_file(
     t0 = time.perf_counter()
     data, source = read_toml(path)
     declared = data.get("system", {}).get("states") if isinstance(data.get("system"), dict) else None
-    if isinstance(declared, list):  # n ≤ n + r: refused before the certificate is derived or verified
+    sizes = manifold_sizes(data)
+    if sizes is not None:  # states on a manifold: the chart (or the ambient space) of ξ = (x, y)
+        if min(sizes) > MAX_ANALYZE_STATES:
+            raise ConfigError(refusal_text(f"{source}: [system] states and manifolds", *sizes))
+    elif isinstance(declared, list):  # n ≤ n + r: refused before the certificate is derived or verified
         require_analyze_states(len(declared), f"{source}: [system] states")
     if is_discrete(data):
         if scheme is not None or system is not None:
@@ -66,7 +71,7 @@ def analyze_file(
         dp = discrete_from_dict(data, source=source)
         cand = _parse_candidate(candidate, dp.system, source) if candidate else dp.candidate
         report = analyze_discrete(dp.system, seed=seed, candidate=cand, precision=precision, progress=progress)
-    elif system == "original" and scheme in ("euler", "rk4"):
+    elif system == "original" and scheme in ("euler", "rk4") and sizes is None:
         # the map of x' = f(x, u) needs neither a certificate nor flat outputs
         report = analyze_original(
             original_from_dict(data, source=source),
@@ -80,7 +85,7 @@ def analyze_file(
         problem = from_dict(data, source=source)
         report = analyze_problem(
             problem,
-            scheme=scheme or "flat",
+            scheme=scheme if sizes is not None else scheme or "flat",
             system=system,
             seed=seed,
             candidate=candidate,
@@ -123,15 +128,34 @@ def analyze_original(
 def analyze_problem(
     problem: Problem,
     *,
-    scheme: str = "flat",
+    scheme: str | None = "flat",
     system: str | None = None,
     seed: int = 0,
     candidate: Sequence[str] | None = None,
     precision: int | None = None,
     progress: Say | None = None,
 ) -> dict[str, Any]:
-    """Discretize a continuous problem with ``scheme`` and analyse the result."""
+    """Discretize a continuous problem with ``scheme`` and analyse the result. A model with
+    manifold states goes to :func:`~flatdisc.analysis.manifold_report.analyze_manifold_problem`
+    (in a local chart, or in ambient coordinates for a scheme that leaves the manifold; all
+    schemes when ``scheme`` is None)."""
+    if problem.system.manifolds:
+        return analyze_manifold_problem(
+            problem,
+            scheme=scheme,
+            system=system,
+            seed=seed,
+            candidate=candidate,
+            precision=precision,
+            progress=progress,
+        )
+    scheme = scheme or "flat"
     say = progress or _quiet
+    if scheme == "lie-euler":
+        raise ConfigError(
+            f"{problem.source}: the lie-euler scheme needs states on a manifold ([system] manifolds); "
+            "on Rⁿ it is explicit Euler (--scheme euler)"
+        )
     if scheme not in SCHEMES:
         raise ConfigError(f"unknown scheme {scheme!r} (use {', '.join(SCHEMES)})")
     if system is not None and system not in SYSTEMS:
@@ -278,7 +302,48 @@ def _margin_text(m: dict[str, Any]) -> str:
 
 
 def format_report(rep: dict[str, Any]) -> str:
-    """Human-readable text of an analyze report."""
+    """Human-readable text of an analyze report (of every scheme, with a summary, where the
+    report of a manifold model lists several in ``schemes``)."""
+    if "schemes" not in rep:
+        return _format_one(rep, tail=True)
+    parts = [_format_one(r, tail=False) for r in rep["schemes"]]
+    lines = [f"{rep['name']}: verdict per scheme (states on a manifold)"]
+    for r in rep["schemes"]:
+        verdict = r.get("verdict", "flat" if r.get("flat") else "not flat")
+        where = r.get("manifold", {})
+        coords = (
+            "refused"
+            if verdict == "refused"
+            else "local chart"
+            if where.get("coordinates") == "chart"
+            else f"ambient R^{where.get('ambient_states')} (leaves the manifold)"
+        )
+        dims = f", dim D_k {r['dimensions']} (n = {r['test']['n']})" if "test" in r else ""
+        lines.append(f"  {r['scheme_name']:<10} {verdict:<10} {coords}{dims}")
+    chart = next((r["manifold"]["chart"] for r in rep["schemes"] if r.get("manifold", {}).get("chart")), None)
+    if chart:
+        lines.append(f"  chart: {chart}")
+    tail = _tail(rep)
+    return "\n\n".join([*parts, "\n".join([*lines, *tail])])
+
+
+def _tail(rep: dict[str, Any]) -> list[str]:
+    lines = []
+    if "continuous_flat_output_check" in rep:
+        c = rep["continuous_flat_output_check"]
+        where = " (in the chart of the states)" if c.get("chart") else ""
+        lines.append(
+            f"  continuous model{where}, flat outputs ({', '.join(c['output'])}): "
+            f"{'pass' if c['is_flat_output'] else 'FAIL'} the rank test ({c['reason']})"
+        )
+    lines.append(f"  time: {rep['seconds']:.2f} s (the whole analysis)")
+    return lines
+
+
+def _format_one(rep: dict[str, Any], *, tail: bool) -> str:
+    """The text of one scheme's report."""
+    if rep.get("verdict") == "refused":
+        return f"{rep['name']}: {rep['scheme']}\n  refused: {rep['refused']}"
     t = rep["test"]
     verdict = {
         "flat": "difference flat (forward flat)",
@@ -289,6 +354,13 @@ def format_report(rep: dict[str, Any]) -> str:
     lines = [
         f"{rep['name']}: {rep['scheme'] or 'discrete system as given'}",
         f"  x⁺ = f(x, u) with x = ({', '.join(rep['states'])}), u = ({', '.join(rep['inputs'])})",
+    ]
+    where = rep.get("manifold")
+    if where:
+        if where["coordinates"] == "chart":
+            lines.append(f"  coordinates: local chart; {where['chart']}")
+        lines.append(f"  manifold: {where['note']}")
+    lines += [
         f"  verdict: {verdict}; {sfl}",
         f"  dim D_k, k = 1…: {rep['dimensions']} (n = {t['n']}); dim Δ_k: {t['delta_dimensions']}; "
         f"dim E_k: {t['projectable_dimensions']}",
@@ -318,16 +390,13 @@ def format_report(rep: dict[str, Any]) -> str:
             lines.append(f"    u = ({', '.join(cons['input_map'])})")
     if "candidate_check" in rep:
         c = rep["candidate_check"]
+        source = f" [{rep['candidate_source']}]" if rep.get("candidate_source") else ""
         lines.append(
-            f"  candidate ({', '.join(c['output'])}): {'a flat output' if c['is_flat_output'] else 'not a flat output'}: {c['reason']}"
+            f"  candidate ({', '.join(c['output'])}){source}: "
+            f"{'a flat output' if c['is_flat_output'] else 'not a flat output'}: {c['reason']}"
         )
-    if "continuous_flat_output_check" in rep:
-        c = rep["continuous_flat_output_check"]
-        lines.append(
-            f"  continuous model, flat outputs ({', '.join(c['output'])}): "
-            f"{'pass' if c['is_flat_output'] else 'FAIL'} the rank test ({c['reason']})"
-        )
-    lines.append(f"  time: {rep['seconds']:.2f} s (the whole analysis)")
+    if tail:
+        lines += _tail(rep)
     return "\n".join(lines)
 
 

@@ -29,7 +29,7 @@ from ..maps.names import scheme_name
 from ..model.display import shown_text
 from ..model.expressions import as_expr
 from ..model.system import ContinuousSystem
-from ..scheme.inverse import solve_closed_form
+from ..scheme.inverse import ClosedForm, solve_closed_form
 from ..scheme.linear_scheme import discretize_linear
 from .discrete import DiscreteSystem, Evaluator, symbolic_evaluator
 from .generic import Backend
@@ -122,31 +122,57 @@ def flat_system(
 ) -> DiscreteSystem:
     """ξ⁺ = Φ⁻¹(A_h Φ(ξ) + B_h v) with A_h, B_h exact in h, Φ⁻¹ in closed form when SymPy has one."""
     system = vc.system
-    xi, v = tuple(vc.xi), tuple(vc.v)
+    xi = tuple(vc.xi)
     n = len(xi)
     op = None
     if operating_point is not None:
         op = tuple(float(p) for p in operating_point)
         if len(op) == system.n:
             op = op + (0.0,) * (n - system.n)
-    params = dict(system.parameters)
+    z = sp.symbols(f"z1:{n + 1}", real=True)
+    closed = solve_closed_form(vc.phi, xi, z, op)
+    return lifted_system(
+        xi, tuple(vc.v), vc.phi, vc.A, vc.B, system.parameters, dmap, h, closed, name=name, operating_point=op
+    )
+
+
+def lifted_system(
+    xi: Sequence[sp.Symbol],
+    v: Sequence[sp.Symbol],
+    phi_exprs: Sequence[sp.Expr],
+    A: sp.Matrix,
+    B: sp.Matrix,
+    parameters: Mapping[sp.Symbol, float | None],
+    dmap: DiscretizationMap,
+    h: sp.Expr,
+    closed: ClosedForm | None,
+    *,
+    name: str,
+    operating_point: tuple[float, ...] | None,
+) -> DiscreteSystem:
+    """ξ⁺ = Φ⁻¹(A_h Φ(ξ) + B_h v) for a square Φ: Rⁿ → Rⁿ (the certificate's, or Φ∘C in a
+    chart of the state manifold) with the closed-form Φ⁻¹ ``closed`` (expressions in
+    z1…zn) or, where it is None, Newton's method from the current state."""
+    xi, v = tuple(xi), tuple(v)
+    n = len(xi)
+    op = operating_point
+    params = dict(parameters)
     if isinstance(h, sp.Symbol):
         params[h] = None
     try:
-        Ah, Bh = symbolic_linear_scheme(vc.A, vc.B, h, dmap)
+        Ah, Bh = symbolic_linear_scheme(A, B, h, dmap)
     except ConfigError:
         Ah = Bh = None
     z = sp.symbols(f"z1:{n + 1}", real=True)
-    closed = solve_closed_form(vc.phi, xi, z, op)
     exprs = None
     inverse = None
     inverse_inputs = None
     known = None
     if Ah is not None:
-        znext = Ah * sp.Matrix(vc.phi) + Bh * sp.Matrix(v)
+        znext = Ah * sp.Matrix(phi_exprs) + Bh * sp.Matrix(v)
         try:
             rows, _ = symbolic_flat_output_rows(Ah, Bh)
-            known = tuple(sp.expand(e) for e in rows * sp.Matrix(vc.phi))  # simplify: seconds, same output
+            known = tuple(sp.expand(e) for e in rows * sp.Matrix(phi_exprs))  # simplify: seconds, same output
         except (ConfigError, ValueError, ZeroDivisionError):
             known = None
         if closed is not None:
@@ -156,12 +182,12 @@ def flat_system(
                 # used only by the construction by straightening; cancel, not simplify
                 # (sp.simplify of a trigonometric Φ⁻¹ can take minutes)
                 # x = F_h(·, v*)⁻¹(x⁺) = Φ⁻¹(A_h⁻¹(Φ(x⁺) − B_h v*)) with v* = 0
-                zprev = Ah.inv() * sp.Matrix(vc.phi)
+                zprev = Ah.inv() * sp.Matrix(phi_exprs)
                 inverse = tuple(
                     sp.cancel(e.subs(dict(zip(z, zprev, strict=True)), simultaneous=True)) for e in closed.solution
                 )
                 inverse_inputs = tuple(sp.Integer(0) for _ in v)
-    phi = [as_expr(p) for p in vc.phi]
+    phi = [as_expr(p) for p in phi_exprs]
     hs = as_expr(h)
 
     def factory(values: Mapping[sp.Symbol, sp.Expr], backend: Backend) -> Evaluator:
@@ -171,8 +197,8 @@ def flat_system(
             Ahn = backend.asarray(np.array(Ah.subs(subs).tolist(), dtype=object))
             Bhn = backend.asarray(np.array(Bh.subs(subs).tolist(), dtype=object))
         else:
-            A, B = np.array(vc.A.subs(subs), dtype=float), np.array(vc.B.subs(subs), dtype=float)
-            lin = discretize_linear(A, B, float(hv), dmap)
+            An, Bn = np.array(A.subs(subs), dtype=float), np.array(B.subs(subs), dtype=float)
+            lin = discretize_linear(An, Bn, float(hv), dmap)
             Ahn, Bhn = backend.asarray(lin.A_h), backend.asarray(lin.B_h)
         phis = [p.subs(subs) for p in phi]
         Phi = symbolic_evaluator(xi, (), phis, {}, backend)

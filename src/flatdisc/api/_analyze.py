@@ -77,7 +77,10 @@ def analyze(
 ) -> AnalyzeResult:
     """Decide difference flatness of ``config``: a config file (continuous, or a
     ``[discrete_system]``) or a loaded :class:`Problem`. ``scheme``: "flat" (default),
-    "euler" or "rk4" for a continuous config; ``system``: "extended" (default for
+    "euler" or "rk4" for a continuous config; for a model with manifold states also
+    "lie-euler", and without ``scheme`` all four, each in a local chart of the manifold
+    (Cayley / stereographic, centred at the operating point) where the scheme keeps it and
+    in ambient coordinates where it leaves it (``to_dict()["schemes"]``); ``system``: "extended" (default for
     euler/rk4: ξ' = F(ξ, v)) or "original" (x' = f(x, u)); ``seed`` of the random points of
     the generic-rank decisions; ``candidate``: the components of a flat output to check;
     ``precision``: decimal digits (default adaptive). ``progress``: True prints stage
@@ -89,7 +92,9 @@ def analyze(
     try:
         opts = {"seed": seed, "candidate": candidate, "precision": precision, "progress": lines}
         if isinstance(config, Problem):
-            if system == "original" and scheme in ("euler", "rk4"):
+            if config.system.manifolds:  # in a local chart (all schemes without ``scheme``)
+                report = analyze_problem(config, scheme=scheme, system=system, **opts)
+            elif system == "original" and scheme in ("euler", "rk4"):
                 report = analyze_original(config, scheme=scheme, **opts)  # type: ignore[arg-type]
             else:
                 report = analyze_problem(config, scheme=scheme or "flat", system=system, **opts)

@@ -1,4 +1,4 @@
-"""`flatdisc analyze CONFIG [--scheme euler|rk4|flat] [--system original|extended] [--json]`."""
+"""`flatdisc analyze CONFIG [--scheme euler|rk4|flat|lie-euler] [--system original|extended] [--json]`."""
 
 from __future__ import annotations
 
@@ -20,9 +20,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("config", type=Path)
     p.add_argument(
         "--scheme",
-        choices=("euler", "rk4", "flat"),
+        choices=("euler", "rk4", "flat", "lie-euler"),
         default=None,
-        help="discretize a continuous config with this scheme first (default: flat)",
+        help="discretize a continuous config with this scheme first (default: flat; for a model with manifold "
+        "states all of flat, lie-euler, euler, rk4, in a local chart where the scheme keeps the manifold)",
     )
     p.add_argument(
         "--system",
