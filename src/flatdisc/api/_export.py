@@ -27,8 +27,9 @@ INVERSES = ("auto", "closed-form", "newton")
 class ExportResult:
     """The generated sources of the discrete model (``files``: file name → text):
     ``flatdisc_model.h`` and ``flatdisc_model.c`` with F_h, Φ, DΦ, Φ⁻¹, ψ, the flat outputs
-    and (with a [controller]) the tracking law v = v* + K(z − z*). ``write(out_dir)``
-    writes them; ``to_dict()`` names what was generated."""
+    and (with a [controller]) the tracking law v = v* + K(z − z*). On a manifold ξ has
+    n_xi ambient entries and z = Φ(ξ) n_z < n_xi (FLATDISC_NXI, FLATDISC_NZ).
+    ``write(out_dir)`` writes them; ``to_dict()`` names what was generated."""
 
     problem: Problem
     model: DiscreteModel
@@ -46,6 +47,7 @@ class ExportResult:
             "inverse": m.inverse.method,
             "controller": self.K is not None,
             "n_xi": m.n_xi,
+            "n_z": m.n_z,
             "n_v": m.n_v,
             "n_u": m.n_u,
             "files": list(self.files),
@@ -62,7 +64,7 @@ class ExportResult:
         control = "with the tracking gain K" if self.K is not None else "without a controller ([controller] absent)"
         return (
             f"{self.problem.name}: C99 model, {scheme_name(m.map)} on the linear side, h = {m.h} s, inverse {m.inverse.method}, {control}\n"
-            f"  FLATDISC_NXI = {m.n_xi}, FLATDISC_NV = {m.n_v}, FLATDISC_NU = {m.n_u}\n"
+            f"  FLATDISC_NXI = {m.n_xi}, FLATDISC_NZ = {m.n_z}, FLATDISC_NV = {m.n_v}, FLATDISC_NU = {m.n_u}\n"
             f"  wrote {', '.join(str(p) for p in paths)}  (compile: cc -std=c99 -O2 -c flatdisc_model.c; link -lm)"
         )
 

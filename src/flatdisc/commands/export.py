@@ -21,7 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Write flatdisc_model.h and flatdisc_model.c (C99, only <math.h>): flatdisc_step, flatdisc_phi, "
             "flatdisc_phi_inverse, flatdisc_feedback, flatdisc_flat_outputs, flatdisc_control (when the config "
             "has a [controller]), flatdisc_strerror, and the dimensions as macros. Functions that can leave the "
-            "chart return a nonzero FLATDISC_ERR_* code and leave their output untouched."
+            "chart return a nonzero FLATDISC_ERR_* code and leave their output untouched. For states on a manifold "
+            "(SO(3), spheres) xi holds FLATDISC_NXI ambient coordinates and z = phi(xi) the FLATDISC_NZ coordinates "
+            "of the manifold; the step stays on it to rounding."
         ),
     )
     p.add_argument("config", type=Path, nargs="?", default=None, help="config file (default: the bundled seed example)")

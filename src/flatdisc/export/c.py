@@ -6,10 +6,10 @@ after the straight-line form of :func:`flatdisc.scheme.codegen.straight_line` (C
 integer powers as products by SymPy's ``create_expand_pow_optimization``, the same as in
 the NumPy code) with floats as exact literals, so it evaluates what SymPy evaluates.
 
-Functions (n = FLATDISC_NXI, m = FLATDISC_NV = FLATDISC_NU):
+Functions (ξ: FLATDISC_NXI entries, z: FLATDISC_NZ, v: FLATDISC_NV, u: FLATDISC_NU):
 
     void flatdisc_phi(const double xi[], double z[]);              z = Φ(ξ)
-    void flatdisc_phi_jacobian(const double xi[], double J[]);     J = DΦ(ξ), row-major
+    void flatdisc_phi_jacobian(const double xi[], double J[]);     J = DΦ(ξ), NZ × NXI row-major
     void flatdisc_flat_outputs(const double xi[], double y[]);     continuous flat outputs
     int  flatdisc_phi_inverse(const double z[], const double guess[], double xi[]);
     int  flatdisc_step(const double xi[], const double v[], double xi_next[]);
@@ -36,6 +36,25 @@ the residual, so the result is Φ⁻¹(z) to rounding. ``tests/test_export.py`` 
 exported functions against the Python model to 1e-12, and ``tests/test_newton_rule.py``
 the Newton outcome of C and Python on both sides of the stall threshold.
 
+States on manifolds (SO(3), S¹, S², S³; :mod:`flatdisc.model.manifold`): ξ holds the
+ambient coordinates (FLATDISC_NXI entries, R row-major for SO(3)) and z = Φ(ξ) the
+FLATDISC_NZ < FLATDISC_NXI coordinates of the state manifold M, so A_h is NZ × NZ, B_h
+NZ × NV and K NV × NZ. The step is z = Φ(ξ), w = A_h z + B_h v, ξ⁺ = Φ⁻¹(w), decided as
+:class:`flatdisc.scheme.kernel.StepKernel` and :class:`~flatdisc.scheme.inverse.PhiInverse`
+decide it. A user-given closed-form Φ⁻¹ is emitted as any closed form (guards in order,
+finiteness, round trip over the NZ entries of z); it lands on M by construction (for the
+quadrotor R = [x_B y_B z_B] from the flat flag). Without one, Φ⁻¹ is Newton on M
+(``templates/newton_manifold.c``), Python's iteration step for step: the guess projected
+onto M (q/‖q‖; for SO(3) the polar factor by Newton's iteration R ← (R + R⁻ᵀ)/2, where
+Python takes it from the SVD: equal to rounding), the square system DΦ(ξ)·T(ξ) d = Φ(ξ) − z
+in the tangent coordinates of T(ξ), and the step ξ ⊕ (−t d) by the retraction R·cay(−t d/2)
+on SO(3), (q − tT d)/‖q − tT d‖ on a sphere, so every iterate, and ξ⁺, lies on M to
+rounding. A guess with an SO(3) block of det R ≤ 0 (no rotation near it; Python projects
+it through the SVD regardless) is refused with FLATDISC_ERR_NO_GUESS.
+``tests/test_export_manifold.py`` checks the step against Python (quadrotor, unicycle on
+S¹) and the defect over 10⁴ C steps. A Euclidean export has the text it had before the
+manifold support, with the one line ``#define FLATDISC_NZ`` (= FLATDISC_NXI) added.
+
 Each C function has its emitter below; :func:`c_sources` puts them together.
 """
 
@@ -49,9 +68,11 @@ import sympy as sp
 
 from ..certificate.chart_boundary import shown_boundary
 from ..chart_exit import ChartExit
+from ..errors import ConfigError
 from ..io.files import write_files
 from ..maps.names import ascii_scheme_name
 from ..model.display import shown_text
+from ..model.manifold import StateSpace, hat
 from ..scheme import tolerances as tol
 from ..scheme.kernel import linear_text
 from ..scheme.lifted import DiscreteModel
@@ -79,9 +100,29 @@ def error_macros() -> list[str]:
     return [f"#define {name} {code}   /* {comment(text)} */" for name, (code, text) in ERROR_CODES.items()]
 
 
+def _zdim(model: DiscreteModel) -> str:
+    """The macro of the length of z in declarations: FLATDISC_NZ on a manifold (z has
+    n_z < n_xi entries), FLATDISC_NXI elsewhere (the two are equal; the text of a
+    Euclidean export is kept as it was)."""
+    return "FLATDISC_NZ" if model.n_z != model.n_xi else "FLATDISC_NXI"
+
+
+def _manifold_lines(model: DiscreteModel) -> list[str]:
+    """The header's lines on the state manifold (none for a Euclidean model)."""
+    space = model.coords.space
+    if space.is_euclidean:
+        return []
+    blocks = [f"{b.kind} ({', '.join(map(str, b.states))})" for b in space.blocks]
+    return [
+        "state manifold: " + ", ".join(blocks) + "; SO3 states are R row-major (R11, R12, ..., R33)",
+        f"xi holds {model.n_xi} ambient coordinates, z = phi(xi) the {model.n_z} coordinates of the manifold",
+    ]
+
+
 def _header(model: DiscreteModel, has_control: bool, title: str) -> str:
     vc = model.certificate
     n, closed = model.n_xi, model.inverse.closed_form
+    zdim = _zdim(model)
     params = vc.system.parameters  # expressions with the numeric parameter values substituted
     boundary, notes = shown_boundary(vc.chart_boundary, params)
     info = [
@@ -94,10 +135,11 @@ def _header(model: DiscreteModel, has_control: bool, title: str) -> str:
         "flat outputs: " + ", ".join(shown_text(e, params) for e in vc.flat_outputs),
         "chart boundary: " + (", ".join(f"{b} = 0" for b in boundary) or "none"),
         *(f"  ({note})" for note in notes),
+        *_manifold_lines(model),
     ]
     control = [
         "/* tracking gain: v = v_ref + K (z - z_ref) */",
-        "extern const double flatdisc_K[FLATDISC_NV][FLATDISC_NXI];",
+        f"extern const double flatdisc_K[FLATDISC_NV][{zdim}];",
     ]
     control_fn = [
         "/* v = v_ref + K (z - z_ref) */",
@@ -126,6 +168,7 @@ def _header(model: DiscreteModel, has_control: bool, title: str) -> str:
         f"#define FLATDISC_NX {vc.system.n}    /* plant states x */",
         f"#define FLATDISC_NY {n - vc.system.n}    /* compensator states y */",
         f"#define FLATDISC_NXI {n}   /* extended state xi = (x, y) */",
+        f"#define FLATDISC_NZ {model.n_z}   /* coordinates z = phi(xi) (the dimension of the state space) */",
         f"#define FLATDISC_NV {model.n_v}    /* new inputs v */",
         f"#define FLATDISC_NU {model.n_u}    /* plant inputs u */",
         f"#define FLATDISC_H {model.h!r}   /* step h in seconds */",
@@ -135,8 +178,8 @@ def _header(model: DiscreteModel, has_control: bool, title: str) -> str:
         *error_macros(),
         "",
         "/* z+ = A_h z + B_h v, the discrete linear system */",
-        "extern const double flatdisc_A_h[FLATDISC_NXI][FLATDISC_NXI];",
-        "extern const double flatdisc_B_h[FLATDISC_NXI][FLATDISC_NV];",
+        f"extern const double flatdisc_A_h[{zdim}][{zdim}];",
+        f"extern const double flatdisc_B_h[{zdim}][FLATDISC_NV];",
         *(control if has_control else []),
         "",
         *xi_fns,
@@ -160,16 +203,15 @@ def _header(model: DiscreteModel, has_control: bool, title: str) -> str:
     return "\n".join(h)
 
 
-def emit_tables(A_h: np.ndarray, B_h: np.ndarray, K: np.ndarray | None) -> list[str]:
-    """The constant matrices A_h, B_h (and the gain K)."""
+def emit_tables(A_h: np.ndarray, B_h: np.ndarray, K: np.ndarray | None, zdim: str = "FLATDISC_NXI") -> list[str]:
+    """The constant matrices A_h (n_z × n_z), B_h (n_z × m) and the gain K (m × n_z);
+    ``zdim``: the macro of n_z in the declarations."""
     out = [
-        f"const double flatdisc_A_h[FLATDISC_NXI][FLATDISC_NXI] = {matrix_literal(A_h)};",
-        f"const double flatdisc_B_h[FLATDISC_NXI][FLATDISC_NV] = {matrix_literal(B_h)};",
+        f"const double flatdisc_A_h[{zdim}][{zdim}] = {matrix_literal(A_h)};",
+        f"const double flatdisc_B_h[{zdim}][FLATDISC_NV] = {matrix_literal(B_h)};",
     ]
     if K is not None:
-        out.append(
-            f"const double flatdisc_K[FLATDISC_NV][FLATDISC_NXI] = {matrix_literal(np.asarray(K, dtype=float))};"
-        )
+        out.append(f"const double flatdisc_K[FLATDISC_NV][{zdim}] = {matrix_literal(np.asarray(K, dtype=float))};")
     return out
 
 
@@ -188,8 +230,13 @@ def emit_xi_function(body: Body, name: str, exprs: Sequence[sp.Expr], xi_syms: S
 
 
 def emit_closed_inverse(body: Body, model: DiscreteModel) -> list[str]:
-    """``flatdisc_phi_inverse`` in closed form: the guards, ξ, the round trip."""
-    closed, n = model.inverse.closed_form, model.n_xi
+    """``flatdisc_phi_inverse`` in closed form, as :class:`~flatdisc.scheme.kernel.StepKernel`
+    and :class:`~flatdisc.scheme.inverse.PhiInverse` decide it: the guards g (in z, checked
+    in order: a discriminant g ≥ 0, a denominator |g| > DENOMINATOR_MIN), ξ = Φ⁻¹(z)
+    (n_xi entries: on a manifold the ambient coordinates, on M by construction of the
+    user-given inverse), all finite, and the round trip ‖Φ(ξ) − z‖∞ ≤ ROUND_TRIP_TOL·(1 + ‖z‖∞)
+    over the n_z entries of z."""
+    closed, n, nz = model.inverse.closed_form, model.n_xi, model.n_z
     assert closed is not None
     guards = list(closed.guards)
     to_z = array_syms(model.z_syms, "z")
@@ -198,7 +245,7 @@ def emit_closed_inverse(body: Body, model: DiscreteModel) -> list[str]:
         "{",
         "    (void)guess;",
         *([f"    double g[{len(guards)}];"] if guards else []),
-        f"    double s[{n}], r[{n}];",
+        f"    double s[{n}], r[{nz}];",
         *body.block(
             [*(f"g[{j}]" for j in range(len(guards))), *(f"s[{i}]" for i in range(n))],
             [*(g.expr.xreplace(to_z) for g in guards), *(e.xreplace(to_z) for e in closed.numeric)],
@@ -214,9 +261,9 @@ def emit_closed_inverse(body: Body, model: DiscreteModel) -> list[str]:
     to_s = array_syms(list(model.certificate.xi), "s")
     return c + [
         f"    if (!all_finite(s, {n})) return {ChartExit.NOT_FINITE.c_name};",
-        *body.block([f"r[{i}]" for i in range(n)], [e.xreplace(to_s) for e in model.phi_fn.exprs]),
-        f"    for (int i = 0; i < {n}; ++i) r[i] -= z[i];",
-        f"    if (!(max_abs(r, {n}) <= {_lit(tol.ROUND_TRIP_TOL)} * (1.0 + max_abs(z, {n})))) "
+        *body.block([f"r[{i}]" for i in range(nz)], [e.xreplace(to_s) for e in model.phi_fn.exprs]),
+        f"    for (int i = 0; i < {nz}; ++i) r[i] -= z[i];",
+        f"    if (!(max_abs(r, {nz}) <= {_lit(tol.ROUND_TRIP_TOL)} * (1.0 + max_abs(z, {nz})))) "
         f"return {ChartExit.BRANCH.c_name};",
         f"    for (int i = 0; i < {n}; ++i) xi[i] = s[i];",
         "    return FLATDISC_OK;",
@@ -225,11 +272,9 @@ def emit_closed_inverse(body: Body, model: DiscreteModel) -> list[str]:
     ]
 
 
-def emit_newton_inverse(n: int, *, newton_tol: float = tol.NEWTON_TOL, maxiter: int = tol.NEWTON_MAXITER) -> list[str]:
-    """``flatdisc_phi_inverse`` by Newton's method: the template ``templates/newton.c``
-    with the constants of :mod:`flatdisc.scheme.tolerances` (LU, polishing, the iteration)."""
-    values = {
-        "N": n,
+def _newton_values(newton_tol: float, maxiter: int) -> dict[str, object]:
+    """The constants of :mod:`flatdisc.scheme.tolerances` in the Newton templates."""
+    return {
         "TOL": _lit(newton_tol),
         "MAXITER": int(maxiter),
         "COND_MAX": _lit(tol.COND_MAX),
@@ -238,17 +283,155 @@ def emit_newton_inverse(n: int, *, newton_tol: float = tol.NEWTON_TOL, maxiter: 
         "STALL": _lit(tol.STALL_FACTOR),
         "POLISH": int(tol.POLISH_STEPS),
     }
+
+
+def _lu_functions(n: int) -> str:
+    """``lu_apply`` and ``lu_factor`` (``templates/lu.c``) for n × n matrices."""
+    return "\n".join(template("lu.c", {"N": n, "COND_MAX": _lit(tol.COND_MAX)}))
+
+
+def emit_newton_inverse(n: int, *, newton_tol: float = tol.NEWTON_TOL, maxiter: int = tol.NEWTON_MAXITER) -> list[str]:
+    """``flatdisc_phi_inverse`` by Newton's method: the template ``templates/newton.c``
+    with the constants of :mod:`flatdisc.scheme.tolerances` (LU, polishing, the iteration)."""
+    values = {"N": n, **_newton_values(newton_tol, maxiter), "LU": _lu_functions(n)}
     return [*template("newton.c", values), ""]
 
 
+def emit_manifold_newton_inverse(
+    space: StateSpace, *, newton_tol: float = tol.NEWTON_TOL, maxiter: int = tol.NEWTON_MAXITER
+) -> list[str]:
+    """``flatdisc_phi_inverse`` by Newton's method on the state manifold M, as
+    :class:`~flatdisc.scheme.inverse.PhiInverse` iterates there: the guess projected onto
+    M, the square system DΦ(ξ)·T(ξ) d = Φ(ξ) − z in the tangent coordinates of T(ξ)
+    (:meth:`StateSpace.tangent`), the step ξ ⊕ (−t d) by the retraction
+    (:meth:`StateSpace.retract`), and the same rule (tolerance, line search, stall,
+    polishing): ``templates/newton_manifold.c`` after the helpers of
+    :func:`emit_manifold_helpers`."""
+    nz, nxi = space.dim, space.N
+    values = {"NZ": nz, "NXI": nxi, **_newton_values(newton_tol, maxiter), "LU": _lu_functions(nz)}
+    return [*emit_manifold_helpers(space), *template("newton_manifold.c", values), ""]
+
+
+def _gather(name: str, idx: Sequence[int]) -> str:
+    return "{" + ", ".join(f"{name}[{int(i)}]" for i in idx) + "}"
+
+
+def emit_manifold_helpers(space: StateSpace) -> list[str]:
+    """The static C functions the manifold Newton iteration calls, for the blocks of
+    ``space`` (only the kinds present: an unused static function would not compile with
+    ``-Wall -Werror``):
+
+    - ``tangent_basis(x, T)``: T(ξ), n_xi × d row-major (d = n_z): 1 for a Euclidean
+      entry; R·Êᵢ (row-major, i = 1, 2, 3) for an SO(3) block; the Householder basis of q⊥
+      for a sphere (:meth:`Manifold.tangent_basis`);
+    - ``manifold_retract(x, d, t, out)``: out = ξ ⊕ (−t d): ξᵢ − t dⱼ, R·cay(−t d/2),
+      (q − tT d)/‖q − tT d‖ (:meth:`Manifold.retract`);
+    - ``manifold_project(x)``: each block onto its manifold in place: q/‖q‖, and for SO(3)
+      the orthogonal polar factor by Newton's iteration R ← (R + R⁻ᵀ)/2 (Python takes it
+      from the SVD; the two agree to rounding); 0 where a block has det R ≤ 0 (no
+      rotation near it: the inverse then returns FLATDISC_ERR_NO_GUESS).
+    """
+    nz, nxi = space.dim, space.N
+    kinds = {b.kind for b in space.blocks}
+    out: list[str] = []
+    if "SO3" in kinds:
+        out += [*template("so3.c"), ""]
+    if kinds - {"SO3"}:
+        out += [*template("sphere.c"), ""]
+    basis = [
+        f"/* T(x): the tangent basis, {nxi} x {nz} row-major (ambient entry i, tangent coordinate j) */",
+        "static void tangent_basis(const double x[], double T[])",
+        "{",
+        f"    for (int i = 0; i < {nxi * nz}; ++i) T[i] = 0.0;",
+        *(f"    T[{i * nz + j}] = 1.0;" for i, j in space.euclidean),
+    ]
+    retract = [
+        "/* out = x (+) (-t d): the retraction of the state manifold */",
+        "static void manifold_retract(const double x[], const double d[], double t, double out[])",
+        "{",
+        *(f"    out[{i}] = x[{i}] - t * d[{j}];" for i, j in space.euclidean),
+    ]
+    project = [
+        "/* x <- its projection onto the state manifold; 0 where there is none near it */",
+        "static int manifold_project(double x[])",
+        "{",
+    ]
+    hats = [np.array(hat(e).tolist(), dtype=int) for e in np.eye(3, dtype=int)]
+    for kind, k, j in space.columns:
+        if kind != "b":
+            continue
+        b, idx = space.blocks[k], [int(i) for i in space.block_index[k]]
+        scatter = [f"        out[{i}] = q[{a}];" for a, i in enumerate(idx)]
+        if b.kind == "SO3":
+            for c, E in enumerate(hats):  # column j + c: the entries of R·Ê_c
+                for a in range(3):
+                    for col in range(3):
+                        terms = [(int(E[dd, col]), idx[3 * a + dd]) for dd in range(3) if E[dd, col] != 0]
+                        if terms:
+                            ((sign, src),) = terms
+                            row = idx[3 * a + col]
+                            val = f"x[{src}]" if sign > 0 else f"-x[{src}]"
+                            basis.append(f"    T[{row * nz + j + c}] = {val};")
+            retract += [
+                "    {",
+                f"        const double R[9] = {_gather('x', idx)};",
+                f"        const double s[3] = {{{', '.join(f'-(t * d[{j + c}]) / 2.0' for c in range(3))}}};",
+                "        double q[9];",
+                "        so3_cayley_mul(R, s, q);",
+                *scatter,
+                "    }",
+            ]
+            project += [
+                "    {",
+                f"        double q[9] = {_gather('x', idx)};",
+                "        if (!so3_project(q)) return 0;",
+                *(f"        x[{i}] = q[{a}];" for a, i in enumerate(idx)),
+                "    }",
+            ]
+        else:
+            kk = b.ambient_dim
+            basis += [
+                "    {",
+                f"        const double q[{kk}] = {_gather('x', idx)};",
+                f"        double B[{kk * (kk - 1)}];",
+                f"        sphere_basis(q, {kk}, B);",
+                *(
+                    f"        T[{idx[a] * nz + j + c}] = B[{a * (kk - 1) + c}];"
+                    for a in range(kk)
+                    for c in range(kk - 1)
+                ),
+                "    }",
+            ]
+            retract += [
+                "    {",
+                f"        const double p[{kk}] = {_gather('x', idx)};",
+                f"        const double eta[{kk - 1}] = {{{', '.join(f'-(t * d[{j + c}])' for c in range(kk - 1))}}};",
+                f"        double q[{kk}];",
+                f"        sphere_retract(p, {kk}, eta, q);",
+                *scatter,
+                "    }",
+            ]
+            project += [
+                "    {",
+                f"        double q[{kk}] = {_gather('x', idx)};",
+                f"        sphere_project(q, {kk});",
+                *(f"        x[{i}] = q[{a}];" for a, i in enumerate(idx)),
+                "    }",
+            ]
+    return [*out, *basis, "}", "", *retract, "}", "", *project, "    return 1;", "}", ""]
+
+
 def emit_step(model: DiscreteModel) -> list[str]:
-    """``flatdisc_step``: ξ⁺ = Φ⁻¹(A_h Φ(ξ) + B_h v) with ξ as Newton's guess."""
-    n, m = model.n_xi, model.n_v
-    rows = linear_text(model.linear.A_h, model.linear.B_h, [f"z[{i}]" for i in range(n)], [f"v[{k}]" for k in range(m)])
+    """``flatdisc_step``: z = Φ(ξ) (n_z entries), w = A_h z + B_h v, ξ⁺ = Φ⁻¹(w) (n_xi
+    entries) with ξ as Newton's guess."""
+    nz, m = model.n_z, model.n_v
+    rows = linear_text(
+        model.linear.A_h, model.linear.B_h, [f"z[{i}]" for i in range(nz)], [f"v[{k}]" for k in range(m)]
+    )
     return [
         "int flatdisc_step(const double xi[], const double v[], double xi_next[])",
         "{",
-        f"    double z[{n}], w[{n}];",
+        f"    double z[{nz}], w[{nz}];",
         "    flatdisc_phi(xi, z);",
         *(f"    w[{i}] = {row};" for i, row in enumerate(rows)),
         "    return flatdisc_phi_inverse(w, xi, xi_next);",
@@ -286,7 +469,7 @@ def emit_feedback(body: Body, model: DiscreteModel) -> list[str]:
 
 
 def emit_control(n: int, m: int) -> list[str]:
-    """``flatdisc_control``: v = v_ref + K (z − z_ref)."""
+    """``flatdisc_control``: v = v_ref + K (z − z_ref), z of n (= n_z) entries."""
     return [
         "void flatdisc_control(const double z[], const double z_ref[], const double v_ref[], double v[])",
         "{",
@@ -322,28 +505,38 @@ def c_sources(model: DiscreteModel, *, K: np.ndarray | None = None, title: str =
     body = Body()
     xi_syms = list(model.certificate.xi)
     exprs = {"phi": model.phi_fn.exprs, "phi_jacobian": model.jac_fn.exprs, "flat_outputs": model.flat_fn.exprs}
-    inverse = model.inverse
     c = [
         "/* flatdisc_model.c: generated by flatdisc; see flatdisc_model.h. */",
         '#include "flatdisc_model.h"',
         "",
         *_PRELUDE,
-        *emit_tables(model.linear.A_h, model.linear.B_h, K),
+        *emit_tables(model.linear.A_h, model.linear.B_h, K, _zdim(model)),
         "",
         *template("helpers.c"),
         "",
         *(line for name in _XI_FUNCTIONS for line in emit_xi_function(body, name, exprs[name], xi_syms)),
-        *(
-            emit_closed_inverse(body, model)
-            if inverse.closed_form is not None
-            else emit_newton_inverse(model.n_xi, newton_tol=inverse.tol, maxiter=inverse.maxiter)
-        ),
+        *_inverse(body, model),
         *emit_step(model),
         *emit_feedback(body, model),
-        *(emit_control(model.n_xi, model.n_v) if K is not None else []),
+        *(emit_control(model.n_z, model.n_v) if K is not None else []),
         *emit_strerror(),
     ]
     return {"flatdisc_model.h": _header(model, K is not None, title), "flatdisc_model.c": "\n".join(c)}
+
+
+def _inverse(body: Body, model: DiscreteModel) -> list[str]:
+    """``flatdisc_phi_inverse``: closed form, Newton, or Newton on the state manifold."""
+    inverse, space = model.inverse, model.coords.space
+    if inverse.closed_form is not None:
+        return emit_closed_inverse(body, model)
+    if not space.is_euclidean:
+        if model.n_z != space.dim:
+            raise ConfigError(
+                f"the model cannot be written in C99: z has {model.n_z} entries but the state manifold "
+                f"has dimension {space.dim}"
+            )
+        return emit_manifold_newton_inverse(space, newton_tol=inverse.tol, maxiter=inverse.maxiter)
+    return emit_newton_inverse(model.n_xi, newton_tol=inverse.tol, maxiter=inverse.maxiter)
 
 
 def newton_source(phi: Sequence[sp.Expr], jacobian: Sequence[sp.Expr], xi_syms: Sequence[sp.Symbol]) -> str:
