@@ -236,6 +236,8 @@ def _require_round_trip(
     ``back`` = Φ⁻¹(Φ(ξ₀)); else a :class:`ConfigError` (another branch of a closed-form
     Φ⁻¹) or an :class:`InverseError`."""
     J = model.jacobian(xi0)
+    if model.n_z != model.n_xi:  # on a manifold: DΦ on the tangent space, square
+        J = J @ model.coords.space.tangent(xi0)
     with np.errstate(all="ignore"):
         try:
             kappa = float(np.linalg.cond(J, 1)) if np.isfinite(J).all() else math.inf
