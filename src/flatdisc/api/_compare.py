@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -16,12 +18,13 @@ from ..io.files import finite_json
 from ..io.limits import MAX_COMPARE_LEVELS, MAX_COMPARE_STEPS, require_analyze_states, require_steps
 from ..io.progress import Progress, StderrProgress
 from ..model.display import shown_latex
-from ..studies.compare import SchemeResult, total_ticks
+from ..studies.compare import LIE_EULER, SCHEMES, SchemeResult, scheme_table, total_ticks
 from ..studies.compare import compare as compare_schemes
 from ..studies.comparison import _order_text as order_text
 from ..studies.comparison import (
     comparison_json,
     convergence_args,
+    defect_args,
     markdown_table,
     tracking_args,
     write_comparison,
@@ -39,9 +42,11 @@ FILES = ("compare.csv", "convergence.png", "tracking.png", "compare.json")
 @dataclass(repr=False)
 class CompareResult:
     """The comparison of the lifted flat schemes (α = 0, ½, 1, exact) with explicit Euler
-    and RK4 of ξ' = F(ξ, v) (see :mod:`flatdisc.studies.compare`): per scheme the global
-    errors for h halving and the fitted order, the difference-flatness verdict, a closed
-    loop with it as the controller's model, and the cost of a step.
+    and RK4 of ξ' = F(ξ, v) — and Lie–Euler for a model with manifold states — (see
+    :mod:`flatdisc.studies.compare`): per scheme the global errors for h halving and the
+    fitted order, the difference-flatness verdict, a closed loop with it as the
+    controller's model, the cost of a step, and for manifold states the manifold defect
+    of the model's own steps (``defects``) and its growth with h and t.
 
     ``schemes``: scheme id → :class:`~flatdisc.studies.compare.SchemeResult`;
     ``errors(scheme)``: the (h, max global error) pairs as an (L, 2) array (NaN where the
@@ -61,18 +66,32 @@ class CompareResult:
 
     @property
     def meta(self) -> dict[str, Any]:
-        return {
+        out = {
             "h": self.problem.h,
             "levels": self.levels,
             "horizon": self.problem.simulation.horizon,
             "seconds": self.seconds,
         }
+        if self.defects:
+            out["manifold_defect_measured_on"] = (
+                "open loop: every state of each scheme's global-error run (from Φ⁻¹(z*(0)), nominal v) at every h; "
+                "closed loop: the model's predictions x_model[k], k ≥ 1, each one model step from the previous "
+                "model state or, at a reset (every reset_every steps), from the plant's state (tracking_plant: "
+                "the plant's own defect, its ODE solver's drift)"
+            )
+        return out
 
     def errors(self, scheme: str) -> np.ndarray:
         """(h, max_k ‖ξ_k − ξ(kh)‖∞) for each step size, shape (levels, 2)."""
         if scheme not in self.schemes:
             raise InputError(f"unknown scheme {scheme!r} (one of {', '.join(self.schemes)})")
         return np.array([[h, np.nan if e is None else e] for h, e in self.schemes[scheme].errors], dtype=float)
+
+    @property
+    def defects(self) -> dict[str, float | None]:
+        """Per scheme the max manifold defect (‖RᵀR − I‖_F, |‖q‖ − 1|) over its open-loop
+        trajectories at every h; empty for a model without manifold states."""
+        return {k: r.defect.max for k, r in self.schemes.items() if r.defect is not None}
 
     @property
     def orders(self) -> dict[str, float | None]:
@@ -88,22 +107,30 @@ class CompareResult:
         return markdown_table(self.schemes)
 
     def write(self, out_dir: str | Path) -> list[Path]:
-        """Write compare.json, compare.csv, convergence.png and tracking.png into ``out_dir``
-        (rendered first, each file atomically); their paths."""
+        """Write compare.json, compare.csv, convergence.png and tracking.png (and defect.png
+        for a model with manifold states) into ``out_dir`` (rendered first, each file
+        atomically); their paths."""
         out = Path(out_dir)
         write_comparison(out, self.problem.name, self.schemes, self.meta, self.flat_names)
-        return [out / f for f in FILES]
+        return [out / f for f in FILES] + ([out / "defect.png"] if self.defects else [])
 
     def plot(self, kind: str = "convergence") -> Figure:
         """``"convergence"``: global error against h (log-log, reference slopes 1, 2, 4);
-        ``"tracking"``: |φᵢ − φᵢ*| over time, one panel per flat output. A matplotlib Figure."""
-        from ..figures.comparison import convergence_figure, tracking_figure
+        ``"tracking"``: |φᵢ − φᵢ*| over time, one panel per flat output; ``"defect"`` (manifold
+        states only): the manifold defect along each scheme's open-loop run at the finest h.
+        A matplotlib Figure."""
+        from ..figures.comparison import convergence_figure, defect_figure, tracking_figure
 
         if kind == "convergence":
             return convergence_figure(**convergence_args(self.problem.name, self.schemes))
         if kind == "tracking":
             return tracking_figure(**tracking_args(self.problem.name, self.schemes, self.flat_names))
-        raise InputError(f"plot kind must be 'convergence' or 'tracking', got {kind!r}")
+        if kind == "defect":
+            args = defect_args(self.problem.name, self.schemes)
+            if args is None:
+                raise InputError(f"{self.problem.name} has no manifold states: there is no defect plot")
+            return defect_figure(**args)
+        raise InputError(f"plot kind must be 'convergence', 'tracking' or 'defect', got {kind!r}")
 
     def __repr__(self) -> str:
         def order(r: SchemeResult) -> str:
@@ -111,20 +138,28 @@ class CompareResult:
             return f"{r.scheme} {order_text(r.order, r.errors)} ({theory})"
 
         flat = [r.scheme for r in self.schemes.values() if r.flat]
-        return head(
-            "CompareResult",
-            self.problem.name,
+        lines = [
             f"{len(self.schemes)} schemes, h = {self.problem.h:g} halved {self.levels - 1} times",
             "fitted order (theory): " + ", ".join(order(r) for r in self.schemes.values()),
             "difference flat: " + (", ".join(flat) or "none"),
-        )
+        ]
+        if self.defects:
+            lines.append(
+                "max manifold defect (open loop): "
+                + ", ".join(f"{k} {'–' if d is None else format(d, '.1e')}" for k, d in self.defects.items())
+            )
+        return head("CompareResult", self.problem.name, *lines)
 
 
 def _require_limits(problem: Problem, levels: int) -> None:
     """The comparison's size, refused before any work: the difference-flatness verdicts test
-    the map of ξ = (x, y), and the finest level runs horizon/(h/2^(levels−1)) steps."""
+    the map of ξ = (x, y), and the finest level runs horizon/(h/2^(levels−1)) steps. For a
+    model with manifold states each scheme's map has its own size (the chart's dimension or
+    the ambient one, see :func:`manifold_verdicts`): a scheme beyond the limit is reported
+    "not decided" with the limit's message, and the rest of the comparison runs."""
     r = len(problem.certificate.compensator_states)
-    require_analyze_states(problem.system.n + r, f"{problem.source}: compare's difference-flatness verdicts")
+    if not problem.system.manifolds:  # manifold models: a scheme beyond the limit is "not decided", see below
+        require_analyze_states(problem.system.n + r, f"{problem.source}: compare's difference-flatness verdicts")
     if problem.simulation is not None and isinstance(problem.h, (int, float)):
         require_steps(
             problem.simulation.horizon / problem.h * 2.0 ** (levels - 1),
@@ -133,6 +168,56 @@ def _require_limits(problem: Problem, levels: int) -> None:
             limit=MAX_COMPARE_STEPS,
             hint="use fewer levels, a shorter horizon or a larger h",
         )
+
+
+NOT_DECIDED = "not decided"
+
+
+def _undecided(reason: str) -> tuple[None, dict[str, Any]]:
+    return None, {"decision": NOT_DECIDED, "reason": reason}
+
+
+def manifold_verdicts(
+    problem: Problem, vc: VerifiedCertificate, *, seed: int = 0, progress: Callable[[str], None] | None = None
+) -> Callable[[str], tuple[bool | None, dict[str, Any]]]:
+    """The difference-flatness verdicts of a model with manifold states: each scheme's map
+    as ``flatdisc analyze`` takes it (:func:`flatdisc.analysis.manifold_report.discretize_manifold`:
+    the flat schemes and Lie–Euler in a local chart of the manifold, Euler and RK4, which
+    leave it, in ambient coordinates), then the same forward-flatness test as
+    :func:`~flatdisc.studies.verdicts.scheme_verdicts`. Where the analysis cannot decide a
+    scheme — beyond the state limit of the test, a map it cannot build (yet) — the verdict
+    is None with ``{"decision": "not decided", "reason": …}``: never a guess."""
+    from ..analysis import forward_flatness
+    from ..analysis.generic import numerical
+
+    maps = {name: dmap for name, dmap, _ in (*SCHEMES, LIE_EULER)}
+
+    def decide(name: str) -> tuple[bool | None, dict[str, Any]]:
+        dmap = maps[name]
+        try:
+            from ..analysis.manifold_report import discretize_manifold
+        except ImportError as exc:
+            return _undecided(f"flatdisc.analysis has no analysis of manifold states ({exc})")
+        try:
+            scoped = dataclasses.replace(problem, map=dmap) if dmap is not None else problem
+            ds, info = discretize_manifold(scoped, "flat" if dmap is not None else name, system="extended", vc=vc)
+            if progress is not None:
+                progress(f"difference-flatness test of {name} ({ds.n} states, {info.coordinates} coordinates)")
+            test = numerical(lambda: forward_flatness(ds, seed=seed, progress=progress), f"flatness test of {name}")
+        except Exception as exc:  # the analysis of manifold states cannot decide it: say why, never guess
+            return _undecided(f"{type(exc).__name__}: {exc}")
+        return (test.flat if test.clear_cut else None), {
+            "static_feedback_linearizable": test.static_feedback_linearizable,
+            "dimensions": list(test.dimensions),
+            "seed": test.seed,
+            "decision": "generic rank at a random rational point",
+            "arithmetic": test.ranks["arithmetic"],
+            "clear_cut": test.clear_cut,
+            "notes": list(test.notes),
+            "coordinates": info.as_dict(),
+        }
+
+    return decide
 
 
 def compare(config: Config | None = None, *, levels: int = 5, progress: bool = True) -> CompareResult:
@@ -147,12 +232,17 @@ def compare(config: Config | None = None, *, levels: int = 5, progress: bool = T
     with StderrProgress("compare", delay=2.0 if progress else float("inf")) as lines:
         lines("verifying the certificate and building the models")
         vc, model, _, _ = prepare(problem, allow_unstable=True)
-        verdicts = scheme_verdicts(problem, vc, progress=lines)
-        bar = Progress(total_ticks(levels, True), "compare") if progress else None
+        manifold = not model.coords.space.is_euclidean
+
+        def verdicts_with(say: Callable[[str], None]) -> Callable[[str], tuple[bool | None, dict[str, Any]]]:
+            return (manifold_verdicts if manifold else scheme_verdicts)(problem, vc, progress=say)
+
+        verdicts = verdicts_with(lines)
+        bar = Progress(total_ticks(levels, True, len(scheme_table(model))), "compare") if progress else None
         enabled = bar is not None and bar.enabled
         say = StderrProgress("compare", delay=float("inf")) if enabled else lines  # the bar instead of lines
         if enabled:
-            verdicts = scheme_verdicts(problem, vc, progress=say)
+            verdicts = verdicts_with(say)
         try:
             results = compare_schemes(problem, vc, model, levels=levels, verdicts=verdicts, progress=bar, say=say)
         finally:

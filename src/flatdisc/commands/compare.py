@@ -1,4 +1,7 @@
-"""`flatdisc compare CONFIG [--out DIR] [--json] [--markdown] [--levels N]`."""
+"""`flatdisc compare CONFIG [--out DIR] [--json] [--markdown] [--levels N]`.
+
+For a model with manifold states the table gains the manifold-defect columns and the
+defect-growth tables (see :mod:`flatdisc.studies.compare`), and defect.png is written."""
 
 from __future__ import annotations
 
@@ -16,7 +19,10 @@ from .options import integer, output_folder, written
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("compare", help="compare the flat schemes with Euler and RK4: order, flatness, tracking, cost")
+    p = sub.add_parser(
+        "compare",
+        help="compare the flat schemes with Euler, RK4 (and Lie–Euler): order, flatness, tracking, cost, defect",
+    )
     p.add_argument("config", type=Path, nargs="?", default=None, help="config file (default: the bundled seed example)")
     p.add_argument(
         "--out", type=output_folder, default="flatdisc-compare", help="output folder (default: ./flatdisc-compare)"
@@ -44,5 +50,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         sys.stdout.write(result.markdown())
         names = ("compare.json", "compare.csv", "convergence.png", "tracking.png")
+        if result.defects:
+            names += ("defect.png",)
         print(f"wrote {written(Path(args.out), *names)} ({result.seconds:.1f} s)")
     return 0

@@ -1,6 +1,8 @@
 """The figures of ``flatdisc compare``: ``convergence.png`` (global error against h on
-log-log axes, with reference slopes 1, 2, 4) and ``tracking.png`` (tracking error of each
-flat output over time, one curve per scheme). Legends sit outside the axes."""
+log-log axes, with reference slopes 1, 2, 4), ``tracking.png`` (tracking error of each
+flat output over time, one curve per scheme) and, for a model with manifold states,
+``defect.png`` (the manifold defect along each scheme's open-loop run). Legends sit
+outside the axes."""
 
 from __future__ import annotations
 
@@ -155,5 +157,40 @@ def _tracking_draw(
         handles, labels = axes[0][0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="outside lower center", ncol=min(3, max(1, len(labels))), fontsize=6)
         fit_width(fig.suptitle(literal(f"{title}: tracking error of the flat outputs")))
+
+    return draw
+
+
+DEFECT_FIGSIZE = (6.0, 3.4)
+DEFECT_FLOOR = 1e-17
+"""Defects below this (exact zeros included) are drawn at it, so a log axis can show them."""
+
+
+def defect_png(curves: Sequence[tuple[str, tuple[np.ndarray, np.ndarray]]], measure: str, title: str) -> bytes:
+    """:func:`defect_figure` as PNG bytes."""
+    return render_png(_defect_draw(curves, measure, title), figsize=DEFECT_FIGSIZE)
+
+
+def defect_figure(curves: Sequence[tuple[str, tuple[np.ndarray, np.ndarray]]], measure: str, title: str) -> Figure:
+    """The defect plot as a matplotlib Figure (Agg canvas, no pyplot)."""
+    return render_figure(_defect_draw(curves, measure, title), figsize=DEFECT_FIGSIZE)
+
+
+def _defect_draw(
+    curves: Sequence[tuple[str, tuple[np.ndarray, np.ndarray]]], measure: str, title: str
+) -> Callable[[Figure], None]:
+    """One curve per (label, (t, d)): the defect d(t) (``measure``, e.g. ‖RᵀR − I‖_F) on a
+    log scale, values below :data:`DEFECT_FLOOR` drawn at it; a grey line at 1e-13 marks
+    rounding."""
+
+    def draw(fig: Figure) -> None:
+        ax = fig.subplots()
+        for j, (label, (t, d)) in enumerate(curves):
+            ax.semilogy(t, np.maximum(d, DEFECT_FLOOR), ls=_STYLES[j % len(_STYLES)], lw=0.9, label=literal(label))
+        ax.axhline(1e-13, color="0.6", lw=0.7, ls=":", label="1e-13")
+        ax.set_xlabel("time $t$ [s]")
+        ax.set_ylabel(literal(f"defect {measure}"))
+        fit_width(ax.set_title(literal(title)))
+        ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.02, 0.5), title="scheme", title_fontsize=6)
 
     return draw

@@ -1,7 +1,10 @@
 """Scheme comparison (`flatdisc compare`): accuracy, difference flatness, tracking, cost.
 
 Schemes: the lifted flatness-preserving scheme with α = 0, ½, 1 and the exact map, and
-explicit Euler and RK4 of the original extended system ξ' = F(ξ, v).
+explicit Euler and RK4 of the original extended system ξ' = F(ξ, v); for a model whose
+states lie on manifolds (SO(3), Sⁿ) also Lie–Euler (R⁺ = R·exp(hω̂), see
+:class:`~flatdisc.scheme.baselines.LieEulerScheme`), which keeps them there but is not
+flat. On a Euclidean model Lie–Euler *is* explicit Euler, so it is not offered there.
 
 - **Global error.** Along the references, v[k] = v_c*(kh) (the continuous nominal input
   of the flat parametrization) held constant on each interval, from ξ(0) = Φ⁻¹(z_c*(0)):
@@ -20,6 +23,22 @@ explicit Euler and RK4 of the original extended system ξ' = F(ξ, v).
   RK4 use the same tracking law on their own prediction z = Φ(ξ), with the references and
   gain of the exact pair (the most accurate linear model of the same flat system).
 - **Cost.** Wall time per model step for one state (B = 1), measured in the same run.
+- **Manifold defect** (models with manifold states only). How far the *model's own
+  steps* leave the manifold: d = ‖RᵀR − I‖_F per SO(3) block, |‖q‖ − 1| per sphere (the
+  largest over the blocks), and |det R − 1|, as the max over k of the open-loop
+  global-error trajectories above (ξ₀ = Φ⁻¹(z_c*(0)) on M, then only the scheme's
+  steps), per h and over all h. Its growth: the fitted slope of log max_{[0,T]} d against
+  log h, and, at the finest h, of log max_{[0,t]} d against log t for t = T/16 … T (points
+  at rounding, d ≤ ``DEFECT_ROUNDING``, left out). Theory: the flat schemes rebuild ξ⁺
+  through Φ⁻¹ onto M and Lie–Euler multiplies R by a rotation, so both stay at rounding;
+  ambient Euler adds h²ω̂ᵀω̂ to RᵀR per step ((I + hω̂)ᵀ(I + hω̂) = I + h²ω̂ᵀω̂ for
+  Ṙ = Rω̂), a defect ~T·h·|ω|² (slopes 1 in h and in t); RK4's defect per step is its local
+  error's normal component, O(h⁵) in general (slope 4), O(h⁶) for a constant body rate
+  (|P(iθ)|² = 1 − θ⁶/72 + θ⁸/576 for its polynomial P: slope 5). The closed-loop run is
+  reported too: the max of d over the model's predictions x_model[k], k ≥ 1, each one
+  model step from the previous model state — or from the plant's state where the loop
+  reset it (every ``reset_every`` steps), so it carries the plant's own drift (its
+  ODE solver's, also reported as ``tracking_plant``).
 """
 
 from __future__ import annotations
@@ -38,6 +57,7 @@ from ..control.reference import continuous_nominal, discrete_reference
 from ..errors import ChartError, ConfigError, InputError
 from ..maps import Alpha, DiscretizationMap, Exact
 from ..model.system import ContinuousSystem
+from ..scheme.baselines import LieEulerScheme
 from ..scheme.lifted import DiscreteModel
 from ..simulation.chart_diagnosis import check_problem_start
 from ..simulation.closed_loop import ClosedLoopResult
@@ -52,6 +72,71 @@ SCHEMES: tuple[tuple[str, DiscretizationMap | None, int], ...] = (
     ("euler", None, 1),
     ("rk4", None, 4),
 )
+LIE_EULER: tuple[str, DiscretizationMap | None, int] = ("lie-euler", None, 1)
+"""Lie–Euler, compared only on models with manifold states (elsewhere it is Euler)."""
+
+DEFECT_ROUNDING = 1e-13
+"""A manifold defect at or below this is rounding: left out of the defect-growth fits."""
+
+GROWTH_POINTS = 5
+"""The horizons t = T/2^j, j = 0 … GROWTH_POINTS − 1, of the defect-against-t fit."""
+
+
+def scheme_table(base: DiscreteModel) -> tuple[tuple[str, DiscretizationMap | None, int], ...]:
+    """The compared schemes: :data:`SCHEMES`, and Lie–Euler where ξ has manifold blocks."""
+    return SCHEMES if base.coords.space.is_euclidean else (*SCHEMES, LIE_EULER)
+
+
+def defect_name(base: DiscreteModel) -> str:
+    """What the defect column measures: ‖RᵀR − I‖_F (SO(3)), |‖q‖ − 1| (spheres), or both
+    (the largest over the blocks); "" for a Euclidean model."""
+    kinds = {b.kind for b in base.coords.space.blocks}
+    parts = (["‖RᵀR − I‖_F"] if "SO3" in kinds else []) + (["|‖q‖ − 1|"] if kinds - {"SO3"} else [])
+    return " and ".join(parts)
+
+
+@dataclass
+class DefectResult:
+    """The manifold defect of one scheme (see the module docstring): per h the max over
+    the open-loop trajectory of d (``by_h``: (h, d, |det R − 1| or None)), at the finest h
+    the running max at t = T/16 … T (``by_t``: (t, d)), the two fitted slopes, and the
+    closed loop's max over the model's predictions (and over the plant's states)."""
+
+    name: str
+    so3: bool
+    by_h: list[tuple[float, float | None, float | None]] = field(default_factory=list)
+    by_t: list[tuple[float, float]] = field(default_factory=list)
+    slope_h: float | None = None
+    slope_t: float | None = None
+    tracking: float | None = None
+    tracking_det: float | None = None
+    tracking_plant: float | None = None
+    curve: tuple[np.ndarray, np.ndarray] | None = None  # (t, d) at the finest h, for the figure
+
+    @property
+    def max(self) -> float | None:
+        ds = [d for _, d, _ in self.by_h if d is not None]
+        return max(ds) if ds else None
+
+    @property
+    def det_max(self) -> float | None:
+        ds = [d for _, _, d in self.by_h if d is not None]
+        return max(ds) if ds else None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "measure": self.name,
+            "measured_on": "open-loop global-error runs: max over k of the model's own trajectory",
+            "max": self.max,
+            "det_max": self.det_max if self.so3 else None,
+            "by_h": [[h, d, dd if self.so3 else None] for h, d, dd in self.by_h],
+            "slope_h": self.slope_h,
+            "by_t_at_finest_h": [[t, d] for t, d in self.by_t],
+            "slope_t": self.slope_t,
+            "tracking_model_steps": self.tracking,
+            "tracking_model_steps_det": self.tracking_det if self.so3 else None,
+            "tracking_plant": self.tracking_plant,
+        }
 
 
 @dataclass
@@ -72,8 +157,10 @@ class SchemeResult:
     spectral_radius: float | None = None
     step_seconds: float | None = None
     tracking: ClosedLoopResult | None = None
+    defect: DefectResult | None = None  # models with manifold states only
 
     def as_dict(self) -> dict[str, Any]:
+        extra = {} if self.defect is None else {"manifold_defect": self.defect.as_dict()}
         return {
             "scheme": self.scheme,
             "flat": self.flat,
@@ -91,6 +178,7 @@ class SchemeResult:
             "tracking_note": self.tracking_note,
             "spectral_radius": self.spectral_radius,
             "step_seconds": self.step_seconds,
+            **extra,
         }
 
 
@@ -118,10 +206,36 @@ def fit_order(hs: np.ndarray, errs: np.ndarray) -> float:
     return float(np.polyfit(np.log(hs), np.log(errs), 1)[0])
 
 
-def _scheme_model(base: DiscreteModel, name: str, dmap: DiscretizationMap | None, h: float):
+def _scheme_model(base: DiscreteModel, name: str, dmap: DiscretizationMap | None, h: float) -> DiscreteModel:
     if dmap is not None:
         return base.with_scheme(dmap, h)
-    return base.with_scheme(Exact(), h).with_baseline(name)
+    exact = base.with_scheme(Exact(), h)  # Φ, ψ and the exact pair for planning
+    if name == LIE_EULER[0]:
+        scheme = LieEulerScheme(exact.F_fn, h, exact.coords.space)
+        return DiscreteModel(exact.certificate, exact.coords, exact.psi, exact.F_fn, exact.linear, scheme)
+    return exact.with_baseline(name)
+
+
+def fit_growth(points: list[tuple[float, float | None]]) -> float | None:
+    """The log-log slope of the defects above rounding (None with fewer than two)."""
+    pts = [(x, d) for x, d in points if d is not None and d > DEFECT_ROUNDING]
+    return fit_order(*zip(*pts)) if len(pts) >= 2 else None
+
+
+def _defect_of_run(res: DefectResult, space, h: float, traj: np.ndarray | None, last: bool) -> None:
+    """Record the defect of one open-loop trajectory (None: the scheme left the chart)."""
+    if traj is None:
+        res.by_h.append((float(h), None, None))
+        return
+    d = space.defect(traj)
+    dd = space.det_defect(traj)
+    res.by_h.append((float(h), float(d.max()), float(dd.max())))
+    if last:
+        steps = len(traj) - 1
+        run = np.maximum.accumulate(d)
+        ks = sorted({max(1, int(round(steps / 2.0**j))) for j in range(GROWTH_POINTS)})
+        res.by_t = [(float(k * h), float(run[k])) for k in ks]
+        res.curve = (h * np.arange(steps + 1), d)
 
 
 def extended_plant(vc: VerifiedCertificate, *, rtol: float = 1e-12, atol: float = 1e-13) -> Plant:
@@ -144,10 +258,12 @@ def convergence(
     horizon = sim.horizon
     plant = extended_plant(vc)
     guess = np.array([*sim.initial_state, *sim.initial_compensator])
-    for h in hs:
+    schemes = scheme_table(base)
+    space = base.coords.space
+    for level, h in enumerate(hs):
         steps = int(round(horizon / h))
         if say is not None:
-            say(f"global error at h = {h:g} ({steps} steps, reference solution and {len(SCHEMES)} schemes)")
+            say(f"global error at h = {h:g} ({steps} steps, reference solution and {len(schemes)} schemes)")
         times = h * np.arange(steps + 1)
         zc, vc_nom = continuous_nominal(problem.reference, problem.time, vc.structure, times)
         v = vc_nom[:steps]
@@ -157,20 +273,26 @@ def convergence(
         for k in range(steps):
             exact[k + 1] = plant.advance(exact[k], v[k], times[k], times[k + 1])
         tick()
-        for name, dmap, _ in SCHEMES:
+        for name, dmap, _ in schemes:
             model = _scheme_model(base, name, dmap, h)
             xi = xi0.copy()
-            worst = 0.0
+            traj: np.ndarray | None = np.empty_like(exact)
+            traj[0] = xi0
+            worst: float | None
             err: float | None
             try:
                 for k in range(steps):
                     xi = model.step(xi, v[k])
-                    worst = max(worst, float(np.abs(xi - exact[k + 1]).max()))
+                    traj[k + 1] = xi
+                worst = max(0.0, float(np.abs(traj[1:] - exact[1:]).max()))
                 err = float(np.abs(xi - exact[-1]).max())
             except ChartError:
-                err = worst = None
+                err = worst = traj = None
             results[name].errors.append((float(h), worst))
             results[name].errors_at_T.append((float(h), err))
+            defect = results[name].defect
+            if defect is not None:
+                _defect_of_run(defect, space, h, traj, level == len(hs) - 1)
             tick()
     exact = results.get("flat-exact")
     for name, res in results.items():
@@ -178,6 +300,9 @@ def convergence(
         floors_T = None if exact is None or name == "flat-exact" else exact.errors_at_T
         res.order = _order(res.errors, floors)
         res.order_at_T = _order(res.errors_at_T, floors_T)
+        if res.defect is not None:
+            res.defect.slope_h = fit_growth([(h, d) for h, d, _ in res.defect.by_h])
+            res.defect.slope_t = fit_growth(list(res.defect.by_t))
 
 
 FLOOR_FACTOR = 3.0
@@ -212,7 +337,7 @@ def tracking(
     sim = problem.simulation
     steps = int(round(sim.horizon / problem.h))
     plant = problem_plant(problem)
-    for name, dmap, _ in SCHEMES:
+    for name, dmap, _ in scheme_table(base):
         if say is not None:
             say(f"closed loop with {name} as the controller's model")
         res = results[name]
@@ -229,14 +354,29 @@ def tracking(
         res.tracking_error_final = err[-1].tolist()
         res.tracking_error_rms = np.sqrt(np.mean(err**2, axis=0)).tolist()
         res.relative_error_max = float(out.relative_error.max())
+        if res.defect is not None:
+            _tracking_defect(res.defect, base, out)
         tick()
+
+
+def _tracking_defect(res: DefectResult, base: DiscreteModel, out: ClosedLoopResult) -> None:
+    """The closed loop's defect: the max over the model's predictions ξ_model[k], k ≥ 1
+    (each one model step from the model's state at k − 1, which is the plant's where the
+    loop reset it), and the max over the plant's states (its ODE solver's drift)."""
+    space = base.coords.space
+    model = np.concatenate([out.x_model, out.y], axis=1)[1:]
+    plant = np.concatenate([out.x_plant, out.y], axis=1)
+    if len(model):
+        res.tracking = float(space.defect(model).max())
+        res.tracking_det = float(space.det_defect(model).max())
+    res.tracking_plant = float(space.defect(plant).max())
 
 
 def step_cost(base: DiscreteModel, h: float, results: dict[str, SchemeResult], *, repeats: int = 400) -> None:
     """Seconds per model step for one state, best of three timed loops."""
     xi = np.asarray(base.operating_point if base.operating_point is not None else np.zeros(base.n_xi), dtype=float)
     v = np.zeros(base.n_v)
-    for name, dmap, _ in SCHEMES:
+    for name, dmap, _ in scheme_table(base):
         model = _scheme_model(base, name, dmap, h)
         model.step(xi, v)  # warm up
         best = np.inf
@@ -266,7 +406,11 @@ def compare(
         raise ConfigError("compare needs at least two step sizes")
     check_problem_start(problem, base, vc.structure)  # before any loop: ξ₀ inside the chart
     hs = problem.h / 2.0 ** np.arange(levels)
-    results = {name: SchemeResult(name, expected_order(name, order, vc.kappa)) for name, _, order in SCHEMES}
+    results = {name: SchemeResult(name, expected_order(name, order, vc.kappa)) for name, _, order in scheme_table(base)}
+    if not base.coords.space.is_euclidean:
+        so3 = any(b.kind == "SO3" for b in base.coords.space.blocks)
+        for res in results.values():
+            res.defect = DefectResult(defect_name(base), so3)
     done = 0
 
     def tick() -> None:
@@ -287,6 +431,6 @@ def compare(
     return results
 
 
-def total_ticks(levels: int, with_verdicts: bool) -> int:
-    """The number of progress ticks `compare` makes (for the progress bar)."""
-    return (len(SCHEMES) if with_verdicts else 0) + levels * (1 + len(SCHEMES)) + len(SCHEMES)
+def total_ticks(levels: int, with_verdicts: bool, n_schemes: int = len(SCHEMES)) -> int:
+    """The number of progress ticks `compare` makes for ``n_schemes`` schemes (for the progress bar)."""
+    return (n_schemes if with_verdicts else 0) + levels * (1 + n_schemes) + n_schemes
