@@ -352,3 +352,63 @@ def test_header_dimensions_and_a_harness_on_the_manifold(models, tmp_path):
     for _ in range(50):
         py = model.step(py, (model.phi(py) - z0) @ K.T)
     assert _rel(out, py) <= 1e-12
+
+
+def test_manifold_helpers_of_every_kind_equal_the_state_space(tmp_path):
+    """The generated tangent basis, retraction and projection of a state space with an
+    SO(3), an S¹, an S² and an S³ block between Euclidean entries (non-contiguous blocks)
+    equal StateSpace.tangent, .retract(ξ, −t d) and .project to rounding; retracted points
+    lie on M; a block with det R < 0 is refused (0), as documented."""
+    import sympy as sp
+
+    from flatdisc.export.c import emit_manifold_helpers
+    from flatdisc.export.c_printer import template
+    from flatdisc.model.manifold import Manifold, StateSpace
+
+    xi = sp.symbols("e1 r1:10 e2 c1:3 s1:4 e3 q1:5", real=True)
+    blocks = [
+        Manifold("SO3", xi[1:10]),
+        Manifold("S1", xi[11:13]),
+        Manifold("S2", xi[13:16]),
+        Manifold("S3", xi[17:21]),
+    ]
+    space = StateSpace(xi, blocks)
+    n, d = space.N, space.dim
+    assert (n, d) == (21, 12)
+    lines = [
+        "#include <math.h>",
+        "#include <stddef.h>",
+        *template("helpers.c"),
+        *emit_manifold_helpers(space),
+        "void t_basis(const double x[], double T[]) { tangent_basis(x, T); }",
+        "void t_retract(const double x[], const double d[], double t, double out[]) { manifold_retract(x, d, t, out); }",
+        "int t_project(double x[]) { return manifold_project(x); }",
+        "double t_max_abs(const double a[], int k) { return max_abs(a, k); }",
+    ]
+    (tmp_path / "m.c").write_text("\n".join(lines) + "\n")
+    so = tmp_path / "libm_helpers.so"
+    subprocess.run([CC, *FLAGS, "-shared", "-fPIC", "-o", str(so), str(tmp_path / "m.c"), "-lm"], check=True)
+    lib = ctypes.CDLL(str(so))
+    lib.t_basis.argtypes = [DP, DP]
+    lib.t_retract.argtypes = [DP, DP, ctypes.c_double, DP]
+    lib.t_project.argtypes = [DP]
+    lib.t_project.restype = ctypes.c_int
+    rng = np.random.default_rng(14)
+    p = CModel.p
+    for _ in range(50):
+        x = space.project(rng.normal(size=n))
+        T = np.zeros(n * d)
+        lib.t_basis(p(x), p(T))
+        assert np.abs(T.reshape(n, d) - space.tangent(x)).max() <= 1e-15
+        dd, t = rng.normal(size=d), float(rng.uniform(0.1, 2.0))
+        out = np.zeros(n)
+        lib.t_retract(p(x), p(dd), t, p(out))
+        ref = space.retract(x, -(t * dd))
+        assert np.abs(out - ref).max() <= 1e-14 and float(space.defect(out)) <= 1e-14
+        off = x + rng.normal(scale=1e-3, size=n)  # near M: projected as Python projects
+        y = off.copy()
+        assert lib.t_project(p(y)) == 1
+        assert np.abs(y - space.project(off)).max() <= 1e-14 and float(space.defect(y)) <= 1e-15
+    y = space.project(rng.normal(size=n))
+    y[1:10] = -y[1:10]  # det R = −1
+    assert lib.t_project(p(y)) == 0
