@@ -58,11 +58,8 @@ ATTITUDE_NAMES = ("roll", "pitch", "yaw")
 
 ATTITUDE_FORMULAS = ("φ = asin R₃₂", "θ = atan2(−R₃₁, R₃₃)", "ψ = atan2(−R₁₂, R₂₂)")
 
-ATTITUDE_LATEX = (
-    r"roll $\phi = \arcsin R_{32}$",
-    r"pitch $\theta = \mathrm{atan2}(-R_{31}, R_{33})$",
-    r"yaw $\psi = \mathrm{atan2}(-R_{12}, R_{22})$",
-)
+ATTITUDE_SHORT = (r"roll $\phi$", r"pitch $\theta$", r"yaw $\psi$")
+"""The angles' legend entries (mathtext)."""
 
 
 def zxy_angles(R: np.ndarray) -> np.ndarray:

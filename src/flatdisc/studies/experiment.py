@@ -20,7 +20,7 @@ from ..control.reference import DiscreteReference, discrete_reference
 from ..errors import ConfigError
 from ..figures.labels import block_label, circle_angle, reset_text, zxy_angles
 from ..figures.render import discard_stale, png_or_warning
-from ..figures.run import figure_png
+from ..figures.run import ManifoldView, figure_png
 from ..figures.text import shorten
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
@@ -392,7 +392,7 @@ def manifold_columns(exp: Experiment) -> tuple[list[str], np.ndarray]:
 def figure_labels(exp: Experiment) -> dict[str, Any]:
     """The title, names (LaTeX) and units of the run figure of ``exp``."""
     p = exp.problem
-    return {
+    labels: dict[str, Any] = {
         "title": f"{shorten(p.name)}: {scheme_name(p.map)}, h = {p.h:g} s, {reset_text(p.simulation.reset_every, p.h)}",
         "state_names": [sp.latex(s) for s in p.system.states],
         "input_names": [sp.latex(s) for s in p.system.inputs],
@@ -400,6 +400,28 @@ def figure_labels(exp: Experiment) -> dict[str, Any]:
         "state_units": p.state_units,
         "input_units": p.input_units,
     }
+    if p.system.manifolds:  # the manifold figure; the others' labels (and figure) are unchanged
+        labels["manifold"] = manifold_view(exp)
+    return labels
+
+
+def manifold_view(exp: Experiment) -> ManifoldView:
+    """The state space and what each flat output is in the figure's panels: a state, one of
+    the Z-X-Y angles of an SO3 block (roll asin R32, pitch atan2(−R31, R33), yaw
+    atan2(−R12, R22)), the angle atan2(s, c) of an S¹ block, or None (compared as
+    expressions, after expansion)."""
+    space = state_space(exp)
+    targets: dict[sp.Expr, tuple] = {s: ("state", i) for i, s in enumerate(exp.problem.system.states)}
+    for b, blk in enumerate(space.blocks):
+        q = blk.states
+        if blk.kind == "SO3":
+            targets[sp.asin(q[7])] = ("SO3", b, 0)
+            targets[sp.atan2(-q[6], q[8])] = ("SO3", b, 1)
+            targets[sp.atan2(-q[1], q[4])] = ("SO3", b, 2)
+        elif blk.kind == "S1":
+            targets[sp.atan2(q[1], q[0])] = ("S1", b)
+    match = tuple(targets.get(sp.expand(e)) for e in exp.certificate.flat_outputs)
+    return ManifoldView(space, match)
 
 
 def write_outputs(exp: Experiment, out_dir: Path, *, figure: bool = True) -> dict[str, Any]:
