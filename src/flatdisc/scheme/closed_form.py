@@ -336,4 +336,6 @@ def given_closed_form(
                 "[linearization] inverse is not the branch of Φ⁻¹ through the operating point: "
                 f"Φ⁻¹(Φ(ξ₀)) gives {shown} (off by {err:.3g}); give the inverse of that branch"
             )
-    return ClosedForm(inverse, tuple(_domain_guards(inverse)))
+    # denominators first: a vanishing one makes a root's argument NaN, and is the cause to report
+    guards = sorted(_domain_guards(inverse), key=lambda g: g.kind != "nonzero")
+    return ClosedForm(inverse, tuple(guards))
