@@ -253,7 +253,7 @@ def test_outputs_carry_the_defect(unicycle, tmp_path):
     for s in on_disk["schemes"]:
         md = s["manifold_defect"]
         assert md["max"] == res[s["scheme"]].defect.max
-        assert len(md["by_h"]) == 3 and len(md["by_t_at_finest_h"]) == 5
+        assert len(md["by_h"]) == 3 and len(md["by_t_at_h"]) == 5
         assert md["det_max"] is None  # S¹ has no determinant
     assert (tmp_path / "defect.png").stat().st_size > 0
     table = markdown_table(res)

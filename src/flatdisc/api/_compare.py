@@ -15,9 +15,16 @@ from ..certificate.verify import VerifiedCertificate
 from ..config import Problem
 from ..errors import InputError
 from ..io.files import finite_json
-from ..io.limits import MAX_COMPARE_LEVELS, MAX_COMPARE_STEPS, require_analyze_states, require_steps
+from ..io.limits import (
+    MAX_ANALYZE_STATES,
+    MAX_COMPARE_LEVELS,
+    MAX_COMPARE_STEPS,
+    require_analyze_states,
+    require_steps,
+)
 from ..io.progress import Progress, StderrProgress
 from ..model.display import shown_latex
+from ..model.manifold import manifold_dimension
 from ..studies.compare import LIE_EULER, SCHEMES, SchemeResult, scheme_table, total_ticks
 from ..studies.compare import compare as compare_schemes
 from ..studies.comparison import _order_text as order_text
@@ -117,7 +124,7 @@ class CompareResult:
     def plot(self, kind: str = "convergence") -> Figure:
         """``"convergence"``: global error against h (log-log, reference slopes 1, 2, 4);
         ``"tracking"``: |φᵢ − φᵢ*| over time, one panel per flat output; ``"defect"`` (manifold
-        states only): the manifold defect along each scheme's open-loop run at the finest h.
+        states only): the manifold defect along each scheme's open-loop run at the config's h.
         A matplotlib Figure."""
         from ..figures.comparison import convergence_figure, defect_figure, tracking_figure
 
@@ -191,6 +198,17 @@ def manifold_verdicts(
     from ..analysis.generic import numerical
 
     maps = {name: dmap for name, dmap, _ in (*SCHEMES, LIE_EULER)}
+    cs = problem.system
+    r = len(problem.certificate.compensator_states)
+    ambient, chart = cs.n + r, manifold_dimension(cs.n, cs.manifolds) + r
+    if min(ambient, chart) > MAX_ANALYZE_STATES:  # no scheme's map fits the test: say so without building any
+        reason = (
+            f"the difference-flatness test is limited to {MAX_ANALYZE_STATES} states (io/limits.py "
+            f"MAX_ANALYZE_STATES); this model's maps have {chart} states in a local chart of the manifold (flat "
+            f"schemes, Lie–Euler) and {ambient} ambient states (Euler, RK4, which leave it): `flatdisc analyze` "
+            "refuses every scheme of it too"
+        )
+        return lambda name: _undecided(reason)
 
     def decide(name: str) -> tuple[bool | None, dict[str, Any]]:
         dmap = maps[name]

@@ -17,6 +17,7 @@ failure.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING
 
@@ -153,6 +154,8 @@ def so3_exp_step(q: np.ndarray, qdot: np.ndarray, h: float) -> np.ndarray:
     """R·exp(h ω̂) for R the row-major 9 entries ``q`` and ω̂ the skew part of RᵀṘ
     (Ṙ = ``qdot``), as R + R(aŴ + bŴ²), W = hω, θ = |W|, a = sin θ/θ, b = (1 − cos θ)/θ²
     (Taylor series below θ = 1e-4)."""
+    if q.ndim == 1:
+        return _so3_exp_step_point(q, qdot, h)
     shape = q.shape
     R = q.reshape(shape[:-1] + (3, 3))
     Om = np.swapaxes(R, -1, -2) @ qdot.reshape(shape[:-1] + (3, 3))
@@ -166,6 +169,21 @@ def so3_exp_step(q: np.ndarray, qdot: np.ndarray, h: float) -> np.ndarray:
     a = np.where(small, 1 - th**2 / 6 + th**4 / 120, np.sin(safe) / safe)
     b = np.where(small, 0.5 - th**2 / 24 + th**4 / 720, 2 * np.sin(safe / 2) ** 2 / safe**2)
     return (R + R @ (a * W + b * (W @ W))).reshape(shape)
+
+
+def _so3_exp_step_point(q: np.ndarray, qdot: np.ndarray, h: float) -> np.ndarray:
+    """:func:`so3_exp_step` for one point, in scalar arithmetic (the same formulas)."""
+    R = q.reshape(3, 3)
+    Om = R.T @ qdot.reshape(3, 3)
+    c = 0.5 * h
+    w1, w2, w3 = c * float(Om[2, 1] - Om[1, 2]), c * float(Om[0, 2] - Om[2, 0]), c * float(Om[1, 0] - Om[0, 1])
+    th = math.sqrt(w1 * w1 + w2 * w2 + w3 * w3)
+    if th < 1e-4:
+        a, b = 1 - th**2 / 6 + th**4 / 120, 0.5 - th**2 / 24 + th**4 / 720
+    else:
+        a, b = math.sin(th) / th, 2 * math.sin(th / 2) ** 2 / th**2
+    W = np.array([[0.0, -w3, w2], [w3, 0.0, -w1], [-w2, w1, 0.0]])
+    return (R + R @ (a * W + b * (W @ W))).reshape(9)
 
 
 def sphere_exp_step(q: np.ndarray, qdot: np.ndarray, h: float) -> np.ndarray:

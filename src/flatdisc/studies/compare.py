@@ -28,8 +28,9 @@ flat. On a Euclidean model Lie–Euler *is* explicit Euler, so it is not offered
   largest over the blocks), and |det R − 1|, as the max over k of the open-loop
   global-error trajectories above (ξ₀ = Φ⁻¹(z_c*(0)) on M, then only the scheme's
   steps), per h and over all h. Its growth: the fitted slope of log max_{[0,T]} d against
-  log h, and, at the finest h, of log max_{[0,t]} d against log t for t = T/16 … T (points
-  at rounding, d ≤ ``DEFECT_ROUNDING``, left out). Theory: the flat schemes rebuild ξ⁺
+  log h, and, at the config's h (the largest, where the defects stand farthest above
+  rounding), of log max_{[0,t]} d against log t for t = T/16 … T (points at rounding,
+  d ≤ ``DEFECT_ROUNDING``, left out). Theory: the flat schemes rebuild ξ⁺
   through Φ⁻¹ onto M and Lie–Euler multiplies R by a rotation, so both stay at rounding;
   ambient Euler adds h²ω̂ᵀω̂ to RᵀR per step ((I + hω̂)ᵀ(I + hω̂) = I + h²ω̂ᵀω̂ for
   Ṙ = Rω̂), a defect ~T·h·|ω|² (slopes 1 in h and in t); RK4's defect per step is its local
@@ -98,7 +99,7 @@ def defect_name(base: DiscreteModel) -> str:
 @dataclass
 class DefectResult:
     """The manifold defect of one scheme (see the module docstring): per h the max over
-    the open-loop trajectory of d (``by_h``: (h, d, |det R − 1| or None)), at the finest h
+    the open-loop trajectory of d (``by_h``: (h, d, |det R − 1| or None)), at the config's h
     the running max at t = T/16 … T (``by_t``: (t, d)), the two fitted slopes, and the
     closed loop's max over the model's predictions (and over the plant's states)."""
 
@@ -111,7 +112,7 @@ class DefectResult:
     tracking: float | None = None
     tracking_det: float | None = None
     tracking_plant: float | None = None
-    curve: tuple[np.ndarray, np.ndarray] | None = None  # (t, d) at the finest h, for the figure
+    curve: tuple[np.ndarray, np.ndarray] | None = None  # (t, d) at the config's h, for the figure
 
     @property
     def max(self) -> float | None:
@@ -131,7 +132,7 @@ class DefectResult:
             "det_max": self.det_max if self.so3 else None,
             "by_h": [[h, d, dd if self.so3 else None] for h, d, dd in self.by_h],
             "slope_h": self.slope_h,
-            "by_t_at_finest_h": [[t, d] for t, d in self.by_t],
+            "by_t_at_h": [[t, d] for t, d in self.by_t],
             "slope_t": self.slope_t,
             "tracking_model_steps": self.tracking,
             "tracking_model_steps_det": self.tracking_det if self.so3 else None,
@@ -222,15 +223,16 @@ def fit_growth(points: list[tuple[float, float | None]]) -> float | None:
     return fit_order(*zip(*pts)) if len(pts) >= 2 else None
 
 
-def _defect_of_run(res: DefectResult, space, h: float, traj: np.ndarray | None, last: bool) -> None:
-    """Record the defect of one open-loop trajectory (None: the scheme left the chart)."""
+def _defect_of_run(res: DefectResult, space, h: float, traj: np.ndarray | None, growth: bool) -> None:
+    """Record the defect of one open-loop trajectory (None: the scheme left the chart);
+    ``growth``: also its running max at t = T/2^j and the curve (the config's h)."""
     if traj is None:
         res.by_h.append((float(h), None, None))
         return
     d = space.defect(traj)
     dd = space.det_defect(traj)
     res.by_h.append((float(h), float(d.max()), float(dd.max())))
-    if last:
+    if growth:
         steps = len(traj) - 1
         run = np.maximum.accumulate(d)
         ks = sorted({max(1, int(round(steps / 2.0**j))) for j in range(GROWTH_POINTS)})
@@ -292,7 +294,7 @@ def convergence(
             results[name].errors_at_T.append((float(h), err))
             defect = results[name].defect
             if defect is not None:
-                _defect_of_run(defect, space, h, traj, level == len(hs) - 1)
+                _defect_of_run(defect, space, h, traj, level == 0)
             tick()
     exact = results.get("flat-exact")
     for name, res in results.items():

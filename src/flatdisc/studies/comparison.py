@@ -82,8 +82,11 @@ def markdown_table(results: dict[str, SchemeResult]) -> str:
     table = head + "\n".join(rows) + "\n"
     undecided = [r for r in results.values() if r.flat is None and r.flat_detail.get("decision") == "not decided"]
     if undecided:
+        why: dict[str, list[str]] = {}  # reason → schemes (one line per distinct reason)
+        for r in undecided:
+            why.setdefault(shorten(str(r.flat_detail.get("reason", "")), 300), []).append(r.scheme)
         table += "\nDifference flatness not decided:\n\n" + "".join(
-            f"- {r.scheme}: {shorten(str(r.flat_detail.get('reason', '')), 300)}\n" for r in undecided
+            f"- {', '.join(names)}: {reason}\n" for reason, names in why.items()
         )
     return table + defect_growth_markdown(results) if manifold else table
 
@@ -99,8 +102,8 @@ def _defect_cells(r: SchemeResult) -> str:
 def defect_growth_markdown(results: dict[str, SchemeResult]) -> str:
     """The growth of the manifold defect of the schemes that leave the manifold (max
     defect above rounding, :data:`~flatdisc.studies.compare.DEFECT_ROUNDING`): max over
-    [0, T] against h with the fitted slope, and at the finest h the running max over [0, t]
-    against t with its slope; a sentence names the schemes that stay at rounding."""
+    [0, T] against h with the fitted slope, and at the config's h the running max over
+    [0, t] against t with its slope; a sentence names the schemes that stay at rounding."""
     rs = _defects(results)
     if not rs:
         return ""
@@ -129,7 +132,7 @@ def defect_growth_markdown(results: dict[str, SchemeResult]) -> str:
     ts = [t for t, _ in drift[0].defect.by_t]
     out += [
         "",
-        f"Defect growth with the horizon at h = {hs[-1]:g} (max {d0.name} over [0, t]):",
+        f"Defect growth with the horizon at h = {hs[0]:g} (max {d0.name} over [0, t]):",
         "",
         "| scheme | " + " | ".join(f"t = {t:g}" for t in ts) + " | fitted slope in t |",
         "|---|" + "---|" * (len(ts) + 1),
@@ -215,7 +218,7 @@ def tracking_args(name: str, results: dict[str, SchemeResult], flat_names: list[
 
 def defect_args(name: str, results: dict[str, SchemeResult]) -> dict[str, Any] | None:
     """The arguments (curves, measure, title) of the defect figure: the defect along the
-    open-loop run at the finest h, one curve per scheme; None without manifold states."""
+    open-loop run at the config's h, one curve per scheme; None without manifold states."""
     rs = [r for r in _defects(results) if r.defect.curve is not None]
     if not rs:
         return None
