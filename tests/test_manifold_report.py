@@ -240,3 +240,63 @@ def test_quadrotor_run_stays_on_so3_and_draws_its_attitude(tmp_path):
     assert _same_angle(lines["attitude0-yaw-plant"], r.flat_plant[:, 3]) < 1e-12
     res.write(tmp_path)
     assert (tmp_path / "figure.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("samples", [1, 2, 50])
+def test_figure_of_every_block_kind_renders_also_for_short_and_broken_runs(samples):
+    """S¹, S², S³ and SO(3) blocks side by side; one sample (no step), two, and a run whose
+    last model state is NaN (a blow-up): the figure is drawn, the S² and S³ blocks as their
+    entries."""
+    import sympy as sp
+
+    names = [
+        "px",
+        "c",
+        "s",
+        "n1",
+        "n2",
+        "n3",
+        "qw",
+        "qx",
+        "qy",
+        "qz",
+        *(f"R{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)),
+    ]
+    sy = sp.symbols(names)
+    blocks = [Manifold("S1", sy[1:3]), Manifold("S2", sy[3:6]), Manifold("S3", sy[6:10]), Manifold("SO3", sy[10:19])]
+    space = StateSpace(sy, blocks)
+    t = np.linspace(0.0, 1.0, samples)
+    x = np.zeros((samples, 19))
+    x[:, 0], x[:, 1], x[:, 2], x[:, 5], x[:, 6] = t, np.cos(5 * t), np.sin(5 * t), 1.0, 1.0
+    x[:, [10, 14, 18]] = 1.0
+    xm = x.copy()
+    if samples > 2:
+        xm[-1] = np.nan
+    result = ClosedLoopResult(
+        t=t,
+        x_model=xm,
+        x_plant=x,
+        y=np.zeros((samples, 0)),
+        u=np.ones((samples - 1, 2)),
+        v=np.zeros((samples - 1, 2)),
+        z=np.zeros((samples, 2)),
+        z_ref=np.zeros((samples, 2)),
+        flat_plant=np.c_[t, np.arctan2(x[:, 2], x[:, 1])],
+        flat_ref=np.c_[t, 5 * t],
+        relative_error=np.zeros(samples),
+        residual=np.zeros(samples - 1),
+        complete=samples <= 2,
+    )
+    fig = run_figure(
+        result,
+        title="every block",
+        state_names=names,
+        input_names=["a", "b"],
+        flat_names=["px", r"\theta"],
+        state_units=["m"] + ["1"] * 18,
+        manifold=ManifoldView(space, (("state", 0), ("S1", 0))),
+    )
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert any(lab.startswith("S² entries") for lab in labels) and any(lab.startswith("S³ entries") for lab in labels)
+    assert _same_angle(_lines(fig)["angle0-plant"], 5 * t) < 1e-12
+    fig.savefig(io.BytesIO(), format="png")

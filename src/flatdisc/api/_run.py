@@ -155,7 +155,10 @@ class RunResult:
         return [out / "summary.json", out / "trajectory.csv"] + ([out / "figure.png"] if figure else [])
 
     def plot(self) -> Figure:
-        """The four-panel run figure (``figure.png``) as a matplotlib Figure (no pyplot)."""
+        """The run figure (``figure.png``) as a matplotlib Figure (no pyplot): four panels, or
+        for a model with manifold states its attitude (Z-X-Y angles of R, the angle of an S¹
+        block), inputs by unit, model error, manifold defect and tracking error
+        (:mod:`flatdisc.figures.run`)."""
         from ..figures.run import run_figure
 
         return run_figure(self.closed_loop, **figure_labels(self.experiment))
@@ -181,8 +184,23 @@ class RunResult:
             f"verdict: {d['verdict']}; final tracking error {short(d['tracking_error_final'])}",
             f"flatness residual max {d['flatness_residual_max']:.3e}; "
             f"model error max {d['model_error_max_abs']:.3e} (relative {d['relative_error_max']:.3e})",
+            _manifold_repr(d),
             "" if self.error is None else f"stopped: {type(self.error).__name__}: {str(self.error).splitlines()[0]}",
         )
+
+
+def _manifold_repr(d: dict[str, Any]) -> str:
+    """The repr's line of a manifold model: the largest defect of the F_h steps and of the
+    plant (nothing for the others)."""
+    m = d.get("manifold")
+    if not m:
+        return ""
+    steps, plant = m["model_steps"]["defect_max"], m["plant"]["defect_max"]
+
+    def num(x: float | None) -> str:
+        return "n/a" if x is None else f"{x:.2e}"
+
+    return f"manifold defect max: F_h steps {num(steps)}, plant {num(plant)}"
 
 
 def run(config: Config | None = None, *, allow_unstable: bool = False, progress: bool = True) -> RunResult:

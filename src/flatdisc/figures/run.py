@@ -259,6 +259,9 @@ RIGHT_GAP = 0.32
 PANEL_HEIGHT = 1.12
 """Inches per right-hand panel: the figure grows with the count of input units."""
 
+LEFT_PANEL_HEIGHT = 0.95
+"""The least height (inches) of a state panel: many blocks make the figure taller."""
+
 DEFECT_FLOOR = 1e-17
 """Defects and errors below this (exact zeros) are drawn at it on the log axes."""
 
@@ -390,7 +393,11 @@ def _draw_manifold(
         in_groups = [("", list(range(len(input_names))))]
     left_rows = len(panels) + (1 if unmatched else 0)
     right_rows = len(in_groups) + 3
-    height = MANIFOLD_LAYOUT.top + MANIFOLD_LAYOUT.bottom + PANEL_HEIGHT * right_rows + RIGHT_GAP * (right_rows - 1)
+    margins = MANIFOLD_LAYOUT.top + MANIFOLD_LAYOUT.bottom
+    height = max(
+        margins + PANEL_HEIGHT * right_rows + RIGHT_GAP * (right_rows - 1),
+        margins + LEFT_PANEL_HEIGHT * left_rows + LEFT_GAP * (left_rows - 1),
+    )
     size = (FIGSIZE[0], max(FIGSIZE[1], height))
 
     def flat_unit(i: int) -> str:
@@ -483,7 +490,7 @@ def _draw_manifold(
                             ax, result.x_plant[:, i], result.x_model[:, i], _tex(state_names[int(i)]), c, f"state-{i}"
                         )
                     )
-                ax.set_ylabel(f"{space.blocks[what].kind} entries [1]")
+                ax.set_ylabel(f"{ {'S2': 'S²', 'S3': 'S³'}[space.blocks[what].kind] } entries [1]")
             _legend_on_top(ax, handles + ([ref_handle] if refs else []))
         if unmatched:
             ax = fig.add_subplot(left[len(left_axes), 0], sharex=first)
