@@ -218,11 +218,19 @@ def test_defect_column_flat_and_lie_euler_at_rounding_euler_and_rk4_drift(unicyc
         assert d.slope_h is None  # nothing above rounding to fit
     assert res["euler"].defect.max > 1e-8
     assert res["rk4"].defect.max > 1e-13
-    # the closed loop: the flat schemes' predictions are on S¹ to rounding; Euler's are not
+    # the closed loop: the flat schemes' predictions are on S¹ to rounding (Φ⁻¹ rebuilds the
+    # heading, whatever the plant state a reset gave it); Euler's are not
     for name in ("flat-alpha-0", "flat-exact"):
         assert res[name].defect.tracking <= 1e-13
     assert res["euler"].defect.tracking > 1e-8
-    assert res["euler"].defect.tracking_plant < 1e-10  # the plant (DOP853) stays on S¹
+    # between resets the flat and Lie–Euler steps add nothing above rounding; Euler's add ~h²ω² per step
+    for name in ("flat-alpha-0", "flat-exact", "lie-euler"):
+        assert res[name].defect.tracking_growth <= 1e-13, name
+    assert res["euler"].defect.tracking_growth > 1e-8
+    # Lie–Euler's predictions carry the plant's drift the resets hand it: R·Q has R's defect
+    le = res["lie-euler"].defect
+    assert le.tracking <= le.tracking_plant + 1e-13
+    assert le.tracking_plant < 1e-10  # the plant (DOP853) stays on S¹ to its tolerance
 
 
 def test_defect_growth_slopes_on_the_circle(unicycle):

@@ -83,8 +83,10 @@ class CompareResult:
             out["manifold_defect_measured_on"] = (
                 "open loop: every state of each scheme's global-error run (from Φ⁻¹(z*(0)), nominal v) at every h; "
                 "closed loop: the model's predictions x_model[k], k ≥ 1, each one model step from the previous "
-                "model state or, at a reset (every reset_every steps), from the plant's state (tracking_plant: "
-                "the plant's own defect, its ODE solver's drift)"
+                "model state or, at a reset (every reset_every steps), from the plant's state "
+                "(tracking_model_steps: their max; tracking_growth_between_resets: the max of d(x_model[k]) − d(the "
+                "state at the last reset), what the model's own steps added; tracking_plant: the plant's own "
+                "defect, its ODE solver's drift)"
             )
         return out
 

@@ -38,8 +38,10 @@ flat. On a Euclidean model Lie–Euler *is* explicit Euler, so it is not offered
   (|P(iθ)|² = 1 − θ⁶/72 + θ⁸/576 for its polynomial P: slope 5). The closed-loop run is
   reported too: the max of d over the model's predictions x_model[k], k ≥ 1, each one
   model step from the previous model state — or from the plant's state where the loop
-  reset it (every ``reset_every`` steps), so it carries the plant's own drift (its
-  ODE solver's, also reported as ``tracking_plant``).
+  reset it (every ``reset_every`` steps), so it carries the plant's own drift (its ODE
+  solver's, reported as ``tracking_plant``) —, and the growth of d over the model's own
+  steps between resets (d(x_model[k]) − d(the state at the last reset), the table's
+  closed-loop column).
 """
 
 from __future__ import annotations
@@ -101,7 +103,8 @@ class DefectResult:
     """The manifold defect of one scheme (see the module docstring): per h the max over
     the open-loop trajectory of d (``by_h``: (h, d, |det R − 1| or None)), at the config's h
     the running max at t = T/16 … T (``by_t``: (t, d)), the two fitted slopes, and the
-    closed loop's max over the model's predictions (and over the plant's states)."""
+    closed loop's max over the model's predictions, its growth over the model's steps
+    between resets, and the max over the plant's states (see :func:`_tracking_defect`)."""
 
     name: str
     so3: bool
@@ -111,6 +114,7 @@ class DefectResult:
     slope_t: float | None = None
     tracking: float | None = None
     tracking_det: float | None = None
+    tracking_growth: float | None = None
     tracking_plant: float | None = None
     curve: tuple[np.ndarray, np.ndarray] | None = None  # (t, d) at the config's h, for the figure
 
@@ -136,6 +140,7 @@ class DefectResult:
             "slope_t": self.slope_t,
             "tracking_model_steps": self.tracking,
             "tracking_model_steps_det": self.tracking_det if self.so3 else None,
+            "tracking_growth_between_resets": self.tracking_growth,
             "tracking_plant": self.tracking_plant,
         }
 
@@ -362,16 +367,25 @@ def tracking(
 
 
 def _tracking_defect(res: DefectResult, base: DiscreteModel, out: ClosedLoopResult) -> None:
-    """The closed loop's defect: the max over the model's predictions ξ_model[k], k ≥ 1
-    (each one model step from the model's state at k − 1, which is the plant's where the
-    loop reset it), and the max over the plant's states (its ODE solver's drift)."""
+    """The closed loop's defect. The model's prediction ξ_model[k] (k ≥ 1) is one model step
+    from the model's state at k − 1, which the loop replaced by the plant's at a reset:
+    ``tracking`` is the max of d over the predictions (the plant's drift inherited at the
+    resets included), ``tracking_growth`` the max of d(ξ_model[k]) − d(state at the last
+    reset before k, or ξ₀) — what the model's own steps added between resets (≥ 0) —, and
+    ``tracking_plant`` the max of d over the plant's states (its ODE solver's drift)."""
     space = base.coords.space
-    model = np.concatenate([out.x_model, out.y], axis=1)[1:]
-    plant = np.concatenate([out.x_plant, out.y], axis=1)
-    if len(model):
-        res.tracking = float(space.defect(model).max())
-        res.tracking_det = float(space.det_defect(model).max())
-    res.tracking_plant = float(space.defect(plant).max())
+    d_model = space.defect(np.concatenate([out.x_model, out.y], axis=1))
+    d_plant = space.defect(np.concatenate([out.x_plant, out.y], axis=1))
+    res.tracking_plant = float(d_plant.max())
+    if len(d_model) < 2:
+        return
+    res.tracking = float(d_model[1:].max())
+    res.tracking_det = float(space.det_defect(np.concatenate([out.x_model, out.y], axis=1)[1:]).max())
+    start = np.zeros(len(d_model), dtype=int)  # the sample each window starts from (0: ξ₀)
+    for r in sorted(out.resets):
+        start[r + 1 :] = r
+    base_d = np.where(start > 0, d_plant[start], d_model[0])
+    res.tracking_growth = max(0.0, float((d_model[1:] - base_d[1:]).max()))
 
 
 def step_cost(base: DiscreteModel, h: float, results: dict[str, SchemeResult], *, repeats: int = 400) -> None:

@@ -57,7 +57,7 @@ def markdown_table(results: dict[str, SchemeResult]) -> str:
         d = manifold[0].defect
         name = d.name.replace("|", "\\|")  # a pipe inside a Markdown table cell is escaped
         extra_head = f" | max {name} (open loop) |" + (" max \\|det R − 1\\| (open loop) |" if d.so3 else "")
-        extra_head += f" max {name} (closed loop, model steps) |"
+        extra_head += f" max growth of {name} between resets (closed loop) |"
         extra_rule = "---|" * (3 if d.so3 else 2)
     head = (
         "| scheme | difference flat | order (fitted) | max global error at smallest h | order at T "
@@ -95,7 +95,7 @@ def _defect_cells(r: SchemeResult) -> str:
     d = r.defect
     if d is None:
         return ""
-    cells = [_fmt(d.max, ".1e")] + ([_fmt(d.det_max, ".1e")] if d.so3 else []) + [_fmt(d.tracking, ".1e")]
+    cells = [_fmt(d.max, ".1e")] + ([_fmt(d.det_max, ".1e")] if d.so3 else []) + [_fmt(d.tracking_growth, ".1e")]
     return " " + " | ".join(cells) + " |"
 
 
@@ -162,6 +162,7 @@ def comparison_csv(results: dict[str, SchemeResult]) -> str:
             "defect_slope_h",
             "defect_slope_t",
             "tracking_defect",
+            "tracking_defect_growth",
             "tracking_plant_defect",
         ]
     rows = []
@@ -187,8 +188,8 @@ def comparison_csv(results: dict[str, SchemeResult]) -> str:
 def _defect_csv(r: SchemeResult) -> list[Any]:
     d = r.defect
     if d is None:  # pragma: no cover - every scheme of a manifold model has one
-        return [None] * 6
-    return [d.max, d.det_max if d.so3 else None, d.slope_h, d.slope_t, d.tracking, d.tracking_plant]
+        return [None] * 7
+    return [d.max, d.det_max if d.so3 else None, d.slope_h, d.slope_t, d.tracking, d.tracking_growth, d.tracking_plant]
 
 
 def convergence_args(name: str, results: dict[str, SchemeResult]) -> dict[str, Any]:
@@ -225,7 +226,7 @@ def defect_args(name: str, results: dict[str, SchemeResult]) -> dict[str, Any] |
     return {
         "curves": [(scheme_label(r.scheme), r.defect.curve) for r in rs],
         "measure": rs[0].defect.name,
-        "title": f"{shorten(name)}: manifold defect of the model's steps",
+        "title": f"{shorten(name)}: manifold defect of the model's steps (open loop, h = {rs[0].defect.by_h[0][0]:g} s)",
     }
 
 
