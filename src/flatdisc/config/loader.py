@@ -34,6 +34,7 @@ from .definitions import Definitions
 from .plan_table import plan_table
 from .problem import Problem, SimulationSpec
 from .reader import Reader, check_numbers, declare, declare_states_inputs, read_header, read_toml
+from .uncertainty import parse_uncertainty
 
 
 def load(path: str | Path) -> Problem:
@@ -62,6 +63,7 @@ def from_dict(data: Mapping[str, Any], *, source: str = "config") -> Problem:
         "controller",
         "simulation",
         "plan",
+        "uncertainty",
     )
     taken: dict[str, sp.Symbol] = {}
     name, params, h_symbol = read_header(root, taken)
@@ -412,6 +414,13 @@ def _finish(root, system: ContinuousSystem, cert: Certificate, h_symbol, taken, 
         input_units,
         plan=plan,
         reference_plan=reference_plan,
+        uncertainty=parse_uncertainty(
+            root.table("uncertainty", required=False),
+            {p.name: v for p, v in params.items()},
+            [s.name for s in x],
+            [s.name for s in y],
+            [s.name for s in u],
+        ),
     )
 
 

@@ -11,6 +11,7 @@ from ..control.spec import ControllerSpec
 from ..maps import DiscretizationMap
 from ..model.system import Certificate, ContinuousSystem
 from ..planning.spec import PlanSpec
+from .uncertainty import UncertaintySpec
 
 
 @dataclass(frozen=True)
@@ -46,3 +47,4 @@ class Problem:
     derived: bool = False  # the certificate was derived from flat outputs alone
     plan: PlanSpec | None = None  # a [plan] table
     reference_plan: bool = False  # [reference] plan = true: track the plan of [plan]
+    uncertainty: UncertaintySpec | None = None  # an [uncertainty] table (flatdisc sweep)
