@@ -64,3 +64,126 @@ class BatchedPlant:
         why = "the plant state blew up (non-finite or larger than 1e8)"
         errors = [None if good else PlantError(why, state=xi) for good, xi in zip(ok.tolist(), x, strict=True)]
         return out, ok, errors
+
+
+class ParametricPlant:
+    """The plant x' = f(x, u, p) of a sweep with model–plant mismatch: the parameters
+    ``names`` are arguments p (one row per sample), the others substituted as in
+    :class:`BatchedPlant`. :meth:`bind` gives the plant of one chunk of samples, with their
+    drawn parameters, the input delay d and the input noise w:
+
+        the plant of sample i receives u_i[k − d] + w_i[k] over [kh, (k+1)h)   (u_i[0] for k < d),
+
+    integrated by the batched fixed-step RK4 (``integrator="rk4"``, :class:`BatchedPlant`'s
+    arithmetic) or by ``solve_ivp`` per sample (``integrator="solve_ivp"``). The controller
+    never sees p, d or w. Without parameters the vector field is :class:`BatchedPlant`'s own
+    (the same numbers)."""
+
+    def __init__(
+        self,
+        system: ContinuousSystem,
+        names: tuple[str, ...] = (),
+        *,
+        integrator: str = "rk4",
+        substeps: int = 4,
+        method: str = "RK45",
+        rtol: float = 1e-10,
+        atol: float = 1e-12,
+    ) -> None:
+        import sympy as sp
+
+        from .plant import Plant
+
+        by_name = {p.name: p for p in system.parameters}
+        unknown = [nm for nm in names if nm not in by_name]
+        if unknown:
+            raise ConfigError(f"{system.name}: unknown parameter {unknown[0]!r} in the sweep's uncertainty")
+        self.names = tuple(names)
+        self.p_syms = [by_name[nm] for nm in self.names]
+        values = {s: v for s, v in system.parameter_values().items() if s.name not in self.names}
+        f = [e.subs(values) for e in system.dynamics]
+        self.integrator, self.n, self.m = integrator, system.n, system.m
+        if integrator == "rk4":
+            base = BatchedPlant(system, substeps=substeps)
+            if self.p_syms:
+                base.f = VectorFunction([system.states, system.inputs, self.p_syms], f, name="plant_p")
+            self.base = base
+        else:
+            base = Plant(system, method=method, rtol=rtol, atol=atol)
+            base._f = sp.lambdify([*system.states, *system.inputs, *self.p_syms], f, modules="math", cse=True)
+            self.base = base
+
+    def bind(self, p: np.ndarray, delay: int = 0, noise: np.ndarray | None = None) -> BoundPlant:
+        """The plant of a chunk of B samples: p (B, q) drawn parameters, ``delay`` d ≥ 0
+        samples, ``noise`` (B, steps, m) or None."""
+        return BoundPlant(self, np.asarray(p, dtype=float).reshape(-1, len(self.names)), int(delay), noise)
+
+
+class BoundPlant:
+    """The plant of one chunk (:meth:`ParametricPlant.bind`); ``advance_batch`` takes the
+    running rows of the chunk (``per_sample``: the loop passes them)."""
+
+    per_sample = True
+
+    def __init__(self, owner: ParametricPlant, p: np.ndarray, delay: int, noise: np.ndarray | None) -> None:
+        self.owner, self.p, self.delay, self.noise = owner, p, delay, noise
+        B = len(p)
+        self._first = np.zeros((B, owner.m))  # u[0], held while k < d
+        self._line = np.zeros((delay, B, owner.m)) if delay else None  # u[k − d] at slot k mod d
+
+    @property
+    def method(self) -> str:
+        return self.owner.integrator
+
+    def info(self, h: float) -> dict:
+        return self.owner.base.info(h)
+
+    def applied(self, u: np.ndarray, rows: np.ndarray, k: int) -> np.ndarray:
+        """The input the plant receives at step k: u[k − d] (u[0] for k < d) plus w[k]."""
+        u = np.asarray(u, dtype=float)
+        if k == 0:
+            self._first[rows] = u
+        if self._line is not None:
+            slot = k % self.delay
+            held = self._line[slot, rows] if k >= self.delay else self._first[rows]
+            self._line[slot, rows] = u
+            u = held
+        if self.noise is not None:
+            u = u + self.noise[rows, k]
+        return u
+
+    def advance_batch(
+        self, x: np.ndarray, u: np.ndarray, t0: float, h: float, rows: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, list[PlantError | None]]:
+        """(x(t0 + h), ok, errors) of the running samples ``rows`` (all if None) from x
+        under the inputs the controller computed, u: see :meth:`applied`."""
+        rows = np.arange(len(x)) if rows is None else np.asarray(rows)
+        k = int(round(float(t0) / float(h)))
+        ua = self.applied(u, rows, k)
+        base, p = self.owner.base, self.p[rows]
+        if self.owner.integrator != "rk4":
+            out = np.full(np.shape(x), np.nan)
+            ok = np.ones(len(out), dtype=bool)
+            errors: list[PlantError | None] = [None] * len(out)
+            for i in range(len(out)):
+                try:
+                    out[i] = base.advance(x[i], np.concatenate([ua[i], p[i]]), t0, t0 + h)
+                except PlantError as exc:
+                    ok[i], errors[i] = False, exc
+            return out, ok, errors
+        if not self.owner.p_syms:
+            return base.advance_batch(x, ua, t0, h)
+        x = np.array(x, dtype=float)
+        dt = float(h) / base.substeps
+        f = base.f
+        with np.errstate(invalid="ignore", over="ignore"):
+            for _ in range(base.substeps):
+                k1 = f(x, ua, p)
+                k2 = f(x + (0.5 * dt) * k1, ua, p)
+                k3 = f(x + (0.5 * dt) * k2, ua, p)
+                k4 = f(x + dt * k3, ua, p)
+                x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            ok = np.isfinite(x).all(axis=-1) & (np.abs(x).max(axis=-1) <= BLOW_UP)
+        why = "the plant state blew up (non-finite or larger than 1e8)"
+        errors = [None if good else PlantError(why, state=xi) for good, xi in zip(ok.tolist(), x, strict=True)]
+        return x, ok, errors

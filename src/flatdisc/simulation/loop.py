@@ -54,6 +54,9 @@ class LoopSpec:
 
     reset_every: int = 0
     record: tuple[int, ...] = ()
+    #: called as observe(rows, k, x_plant, xi) with the plant states x(kh) and model states ξ[k]
+    #: (after any reset) of the running samples ``rows`` at k = 0 and after each step
+    observe: Callable[[np.ndarray, int, np.ndarray, np.ndarray], None] | None = None
 
 
 @dataclass
@@ -275,7 +278,10 @@ def _step(batch: _Batch, plant: BatchPlant, controller: TrackingController, a: n
         a, xi_a, v, u, full = a[ok], xi_a[ok], v[ok], u[ok], False
         if not a.size:
             return a
-    x_next, ok, errors = plant.advance_batch(batch.xp if full else batch.xp[a], u, k * h, h)
+    if getattr(plant, "per_sample", False):  # per-sample plant values (parameters, delay, noise) of rows a
+        x_next, ok, errors = plant.advance_batch(batch.xp if full else batch.xp[a], u, k * h, h, rows=a)
+    else:
+        x_next, ok, errors = plant.advance_batch(batch.xp if full else batch.xp[a], u, k * h, h)
     if not ok.all():
         batch.stop(a[~ok], PLANT_FAILURE, [e for e, good in zip(errors, ok.tolist(), strict=True) if not good], k)
         a, xi_a, v, u, x_next, full = a[ok], xi_a[ok], v[ok], u[ok], x_next[ok], False
@@ -299,6 +305,8 @@ def _step(batch: _Batch, plant: BatchPlant, controller: TrackingController, a: n
         if j is not None:
             s.u.append(u[j].copy())
     batch.commit(a, full, k, v, xi_next, x_next, bool(spec.reset_every) and (k + 1) % spec.reset_every == 0)
+    if spec.observe is not None:
+        spec.observe(a, k + 1, batch.xp if full else batch.xp[a], batch.xi if full else batch.xi[a])
     return a
 
 
@@ -321,6 +329,8 @@ def closed_loop(
     y0 = np.broadcast_to(np.asarray(y0, dtype=float).reshape(-1, r) if r else np.zeros((1, 0)), (B, r)).copy()
     batch = _Batch(model, x0, y0, spec.record)
     active = np.arange(B)
+    if spec.observe is not None:
+        spec.observe(active, 0, batch.xp, batch.xi)
     for k in range(controller.steps):
         active = _step(batch, plant, controller, active, k, spec)
         if active.size == 0:

@@ -13,6 +13,7 @@ dropped.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -36,8 +37,11 @@ from .loop import (  # noqa: F401 - the statuses are part of the sweep's interfa
     closed_loop,
 )
 from .plant import Plant
+from .verdict import VERDICT_ATOL, VERDICT_GROWTH, VERDICT_RTOL, VERDICT_WINDOW
 
 INTEGRATORS = ("rk4", "solve_ivp")
+CONVERGED, DIVERGED = "converged", "diverged"
+VERDICTS = (CONVERGED, DIVERGED, CHART_EXIT)
 
 
 @dataclass
@@ -48,7 +52,22 @@ class SweepResult(LoopResult):
     sample k the loop reached (t = kh; the horizon for a complete loop);
     ``relative_error_max[i]`` the maximum of ‖x[k] − x(kh)‖/‖x(kh)‖ over its samples;
     ``flatness_residual_max[i]`` the maximum of ‖Φ(ξ[k+1]) − (A_hΦ(ξ[k]) + B_h v[k])‖∞.
+
+    The tracking errors e_i[k] = |φ_i(x(kh), y[k]) − φ*_i(kh)| of every sample give
+    ``tracking_error_max`` (N, p: max over the samples k it reached), ``tracking_error_initial``
+    (e[0]), ``tracking_error_window_max`` and ``tracking_error_previous_window_max`` (over the
+    last W = ⌈N/10⌉ samples k and the W before), and ``verdict[i]``: "converged", "diverged"
+    or "chart_exit" by the criterion of ``flatdisc run``
+    (:func:`~flatdisc.simulation.verdict.tracking_verdict`, batched in :func:`verdicts`).
+    ``parameters`` (N, q) are the plant parameters drawn per sample (q = 0 without mismatch).
     """
+
+    tracking_error_max: np.ndarray | None = None
+    tracking_error_initial: np.ndarray | None = None
+    tracking_error_window_max: np.ndarray | None = None
+    tracking_error_previous_window_max: np.ndarray | None = None
+    verdict: list[str] | None = None
+    parameters: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -89,6 +108,66 @@ def plant_for(
     return Plant(system, method=method, rtol=rtol, atol=atol)
 
 
+class _Tracking:
+    """The loop's observer for one chunk of B samples: e[k] = |φ(x(kh), y[k]) − φ*(kh)| per
+    flat output, kept as e[0], max over k, max over the last W samples k ≥ N + 1 − W and over
+    the W before (the windows of :func:`~flatdisc.simulation.verdict.tracking_verdict`)."""
+
+    def __init__(self, model: DiscreteModel, flat_ref: np.ndarray, B: int, steps: int) -> None:
+        self.model, self.ref = model, flat_ref
+        m = flat_ref.shape[1]
+        N = int(steps)
+        self.W = W = max(1, math.ceil(VERDICT_WINDOW * N)) if N > 0 else 1
+        self.tail_from, self.prev_from = max(0, N + 1 - W), max(0, N + 1 - 2 * W)
+        self.initial = np.zeros((B, m))
+        self.max = np.zeros((B, m))
+        self.tail = np.zeros((B, m))
+        self.prev = np.full((B, m), -np.inf)
+
+    def __call__(self, rows: np.ndarray, k: int, x_plant: np.ndarray, xi: np.ndarray) -> None:
+        n = x_plant.shape[1]
+        with np.errstate(all="ignore"):
+            flat = self.model.flat_outputs(np.concatenate([x_plant, xi[:, n:]], axis=1)).reshape(len(rows), -1)
+            e = np.abs(flat - self.ref[k])
+        if k == 0:
+            self.initial[rows] = e
+        self.max[rows] = np.fmax(self.max[rows], e)
+        if k >= self.tail_from:
+            self.tail[rows] = np.fmax(self.tail[rows], e)
+        elif k >= self.prev_from:
+            self.prev[rows] = np.fmax(self.prev[rows], e)
+
+    def previous(self) -> np.ndarray:
+        """The max over the window before the last (inf where that window is empty)."""
+        return np.full_like(self.prev, np.inf) if self.prev_from == self.tail_from else self.prev
+
+
+def verdicts(
+    status: Sequence[str],
+    flat_ref: np.ndarray,
+    initial: np.ndarray,
+    window_max: np.ndarray,
+    previous_max: np.ndarray,
+) -> list[str]:
+    """:func:`~flatdisc.simulation.verdict.tracking_verdict` for N samples at once: with
+    s_i = max(range of φ*_i, e_i[0]) and τ_i = 0.1 s_i + 10⁻³(1 + max|φ*_i|), a complete
+    sample is "converged" iff for every flat output i E_i ≤ τ_i and not (E_i > 2 P_i and
+    E_i > τ_i/10) (E, P: the max over the last window and the one before); a sample stopped
+    by the plant or a model blow-up, or complete but not converged, is "diverged"; one that
+    left the chart "chart_exit"."""
+    ref = np.asarray(flat_ref, dtype=float)
+    scale = np.maximum(np.ptp(ref, axis=0), initial)
+    tol = VERDICT_RTOL * scale + VERDICT_ATOL * (1.0 + np.abs(ref).max(axis=0))
+    with np.errstate(invalid="ignore"):
+        large = ~(window_max <= tol)
+        growing = (window_max > VERDICT_GROWTH * previous_max) & (window_max > 0.1 * tol)
+    good = ~(large | growing).any(axis=1)
+    out = []
+    for st, g in zip(status, good.tolist(), strict=True):
+        out.append(CHART_EXIT if st == CHART_EXIT else CONVERGED if st == COMPLETE and g else DIVERGED)
+    return out
+
+
 #: samples per chunk of the batched loop: the working arrays of a chunk stay in the CPU's
 #: caches (measured on the 2-core machine: 8,192 to 16,384 samples per chunk were fastest per
 #: sample-step at 10⁵ samples; 10⁵ in one batch cost 3.9× per sample-step what 10⁴ did).
@@ -111,6 +190,8 @@ def sweep(
     record: Sequence[int] = (),
     progress: Callable[[int], None] | None = None,
     chunk_size: int = DEFAULT_CHUNK,
+    bind: Callable[[np.ndarray], BatchPlant] | None = None,
+    parameters: np.ndarray | None = None,
 ) -> SweepResult:
     """Run len(x0) closed loops for ``controller.steps`` steps; see the module docstring.
 
@@ -127,7 +208,13 @@ def sweep(
     takes that one-point code, as the last running sample of an unchunked sweep always did;
     its later steps may then differ from the unchunked run in the last bits.)
     ``progress`` gets the steps done summed over the chunks (of
-    ``steps × chunk_count(N, chunk_size)``)."""
+    ``steps × chunk_count(N, chunk_size)``).
+
+    ``bind(indices)``, where given, is the plant of the samples ``indices`` (global, in
+    chunk order; a per-sample plant such as
+    :meth:`~flatdisc.simulation.batched_plant.ParametricPlant.bind` whose values are a
+    function of the index alone), used instead of ``plant`` chunk by chunk; ``parameters``
+    (N, q) are recorded as the drawn plant parameters."""
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
         raise ConfigError(f"chunk_size must be a positive integer, got {chunk_size!r}")
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
@@ -138,21 +225,41 @@ def sweep(
     record = sorted({int(i) for i in record})
     steps = controller.steps
     parts: list[LoopResult] = []
+    tracks: list[_Tracking] = []
+    flat_ref = controller.reference.flat
     for c, start in enumerate(range(0, count, int(chunk_size))):
         stop = min(start + int(chunk_size), count)
         rec = tuple(i - start for i in record if start <= i < stop)
         tick = None if progress is None else (lambda k, done=c * steps: progress(done + k))
-        if stop - start == 1 and count > 1:  # alone, it would take the one-point code and (1, ·) products
-            part = closed_loop(
-                model, plant, controller, x0[[start, start]], y0[[start, start]], LoopSpec(reset_every, rec), tick
-            )
+        # alone, a sample would take the one-point code and (1, ·) products: run it twice
+        idx = np.array([start, start]) if stop - start == 1 and count > 1 else np.arange(start, stop)
+        track = _Tracking(model, flat_ref, len(idx), steps)
+        spec = LoopSpec(reset_every, rec, observe=track)
+        part = closed_loop(model, plant if bind is None else bind(idx), controller, x0[idx], y0[idx], spec, tick)
+        if len(idx) != stop - start:
             part = _first(part)
-        else:
-            part = closed_loop(
-                model, plant, controller, x0[start:stop], y0[start:stop], LoopSpec(reset_every, rec), tick
-            )
+        tracks.append(track)
         parts.append(part)
-    return SweepResult(**_joined(parts, int(chunk_size)).__dict__)
+    out = SweepResult(**_joined(parts, int(chunk_size)).__dict__)
+    out.tracking_error_max = np.concatenate([t.max[: len(p.status)] for t, p in zip(tracks, parts, strict=True)])
+    out.tracking_error_initial = np.concatenate(
+        [t.initial[: len(p.status)] for t, p in zip(tracks, parts, strict=True)]
+    )
+    out.tracking_error_window_max = np.concatenate(
+        [t.tail[: len(p.status)] for t, p in zip(tracks, parts, strict=True)]
+    )
+    out.tracking_error_previous_window_max = np.concatenate(
+        [t.previous()[: len(p.status)] for t, p in zip(tracks, parts, strict=True)]
+    )
+    out.verdict = verdicts(
+        out.status,
+        flat_ref,
+        out.tracking_error_initial,
+        out.tracking_error_window_max,
+        out.tracking_error_previous_window_max,
+    )
+    out.parameters = np.zeros((count, 0)) if parameters is None else np.asarray(parameters, dtype=float)
+    return out
 
 
 def _first(two: LoopResult) -> LoopResult:
