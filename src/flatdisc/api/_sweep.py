@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..config.reader import Reader, check_numbers
+from ..config.uncertainty import UncertaintySpec, parse_uncertainty
 from ..errors import ConfigError
 from ..io.files import finite_json
 from ..io.limits import MAX_SAMPLES
@@ -17,7 +20,9 @@ from ..studies.monte_carlo import (
     DEFAULT_CHECK,
     DEFAULT_RADIUS,
     DEFAULT_SUBSTEPS,
+    FAILURES_PNG,
     Study,
+    influential,
     read_initial_states,
     run_study,
     study_summary,
@@ -74,6 +79,29 @@ class SweepResult:
     def counts(self) -> dict[str, int]:
         return self.batch.counts()
 
+    @property
+    def verdict(self) -> list[str]:
+        """Per sample "converged", "diverged" or "chart_exit" (the criterion of :func:`flatdisc.run`)."""
+        return list(self.batch.verdict)
+
+    @property
+    def tracking_error_max(self) -> np.ndarray:
+        """(N, p): max over k of |φ(x(kh), y[k]) − φ*(kh)| per flat output."""
+        return self.batch.tracking_error_max
+
+    @property
+    def parameters(self) -> dict[str, np.ndarray]:
+        """The plant parameters drawn per sample, by name (empty without [uncertainty] parameters)."""
+        spec = self.study.uncertainty
+        names = spec.parameter_names if spec is not None else ()
+        return {name: self.batch.parameters[:, j] for j, name in enumerate(names)}
+
+    def plot_failures(self) -> Figure:
+        """The verdicts over the two drawn quantities that predict failure best (``failures.png``)."""
+        from ..figures.sweep import failures_figure
+
+        return failures_figure(self.batch, self.study.problem.name, influential(self.study))
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON-safe ``sweep.json`` (`flatdisc sweep --json`; ``timings_seconds`` gains
         ``write`` once :meth:`write` has run): statistics of every sample, per-sample
@@ -85,10 +113,12 @@ class SweepResult:
         return study_table(self.study)
 
     def write(self, out_dir: str | Path) -> list[Path]:
-        """Write sweep.csv, sweep.png and sweep.json into ``out_dir`` (each atomically); their paths."""
+        """Write sweep.csv, sweep.png (with [uncertainty] also failures.png) and sweep.json
+        into ``out_dir`` (as one set); their paths."""
         out = Path(out_dir)
         write_study(self.study, out)
-        return [out / "sweep.csv", out / "sweep.png", out / "sweep.json"]
+        extra = [out / FAILURES_PNG] if self.study.uncertainty is not None else []
+        return [out / "sweep.csv", out / "sweep.png", *extra, out / "sweep.json"]
 
     def plot(self) -> Figure:
         """The histograms of ``sweep.png`` (final tracking error, max relative model error)."""
@@ -114,7 +144,7 @@ def sweep(
     *,
     samples: int | None = None,
     initial_states: str | os.PathLike[str] | np.ndarray | None = None,
-    seed: int = 0,
+    seed: int | None = None,
     radius: float = DEFAULT_RADIUS,
     integrator: str = "rk4",
     substeps: int = DEFAULT_SUBSTEPS,
@@ -122,6 +152,7 @@ def sweep(
     allow_unstable: bool = False,
     progress: bool = True,
     chunk_size: int = DEFAULT_CHUNK,
+    uncertainty: Mapping[str, Any] | UncertaintySpec | bool | None = True,
 ) -> SweepResult:
     """Run the closed loop of ``config`` (a path, a :class:`Problem`, None: the bundled
     seed example) from many initial states: ``samples`` points drawn uniformly from the box
@@ -130,7 +161,14 @@ def sweep(
     array. The plant is a batched fixed-step RK4 with ``substeps`` per interval whose first
     ``check`` samples are rerun with solve_ivp (``integrator="solve_ivp"``: every sample).
     The samples run in chunks of ``chunk_size`` (memory and cache use; the per-sample
-    results are the same for every chunk size)."""
+    results are the same for every chunk size).
+
+    ``uncertainty``: True (default) the config's ``[uncertainty]`` table if it has one;
+    False or None the nominal plant; or a table given here (a dict with the keys of
+    ``[uncertainty]``, or a parsed :class:`~flatdisc.config.uncertainty.UncertaintySpec`):
+    the plant of sample i gets parameters, initial state, compensator, input delay and input
+    noise drawn as a function of (seed, i) alone, the controller keeps the nominal model.
+    ``seed`` None: the table's ``seed``, else 0."""
     if (samples is None) == (initial_states is None):
         raise ConfigError("give exactly one of samples or initial_states")
     if samples is not None and not (isinstance(samples, (int, np.integer)) and 1 <= samples <= MAX_SAMPLES):
@@ -142,6 +180,21 @@ def sweep(
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
         raise ConfigError(f"chunk_size must be a positive integer, got {chunk_size!r}")
     problem = as_problem(config, default_seed=True)
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+    if isinstance(uncertainty, Mapping):
+        check_numbers(uncertainty, "uncertainty argument", [])
+        uncertainty = parse_uncertainty(
+            Reader("uncertainty argument", uncertainty, "uncertainty"),
+            {p.name: v for p, v in problem.system.parameters.items()},
+            [str(s) for s in problem.system.states],
+            [str(s) for s in problem.certificate.compensator_states],
+            [str(s) for s in problem.system.inputs],
+        )
+    elif not (isinstance(uncertainty, (bool, UncertaintySpec)) or uncertainty is None):
+        raise ConfigError(
+            f"uncertainty must be a table (dict), an UncertaintySpec, True or False, got {uncertainty!r:.80}"
+        )
     initial, source = None, None
     if isinstance(initial_states, (str, os.PathLike)):
         n = problem.system.n
@@ -172,5 +225,6 @@ def sweep(
         allow_unstable=allow_unstable,
         progress=progress,
         chunk_size=int(chunk_size),
+        uncertainty=uncertainty,
     )
     return SweepResult(study)

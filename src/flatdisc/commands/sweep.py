@@ -46,7 +46,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--initial-states", type=Path, metavar="FILE", help="CSV file, one initial state per row")
     src.add_argument("--samples", type=integer(1, MAX_SAMPLES), metavar="N", help="draw N initial states from a box")
-    p.add_argument("--seed", type=integer(0), default=0, help="seed of the random draw (default 0)")
+    p.add_argument(
+        "--seed",
+        type=integer(0),
+        default=None,
+        help="seed of the random draws (default: [uncertainty] seed, else 0)",
+    )
     p.add_argument(
         "--radius",
         type=real(0.0),
@@ -82,13 +87,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=output_folder, default="flatdisc-out", help="output folder (default: ./flatdisc-out)")
     p.add_argument("--json", action="store_true", help="print sweep.json to stdout")
     p.add_argument("--allow-unstable", action="store_true", help="run even if A_h + B_h K is not Schur stable")
+    p.add_argument(
+        "--no-uncertainty",
+        action="store_true",
+        help="ignore the config's [uncertainty] table: the plant is the nominal model",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     config = args.config if args.config is not None else bundled_example("seed")
     chunk = getattr(args, "chunk_size", DEFAULT_CHUNK)  # a Namespace built without the flag: the default
-    result = api.sweep(config, **{flag: getattr(args, flag) for flag in STUDY_FLAGS}, chunk_size=chunk)
+    uncertain = not getattr(args, "no_uncertainty", False)
+    result = api.sweep(
+        config, **{flag: getattr(args, flag) for flag in STUDY_FLAGS}, chunk_size=chunk, uncertainty=uncertain
+    )
     with StderrProgress("sweep") as say:  # a long result takes seconds to write (its figure, its CSV)
         say("writing sweep.csv, sweep.json and sweep.png")
         result.write(args.out)
@@ -96,11 +109,11 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         sys.stdout.write(json_text(summ))
     else:
-        print(format_sweep(summ, args.out))
+        print(format_sweep(summ, args.out, failures=result.study.uncertainty is not None))
     return 0
 
 
-def format_sweep(summ: dict, out: Path) -> str:
+def format_sweep(summ: dict, out: Path, *, failures: bool = False) -> str:
     c = summ["counts"]
     lines = [
         f"{summ['name']}: {summ['samples']} closed loops of {summ['steps']} steps of h = {summ['h']} s: "
@@ -109,6 +122,28 @@ def format_sweep(summ: dict, out: Path) -> str:
         f"  scheme: {summ['scheme']}",
         f"  {summ['integrator']['text']}",
     ]
+    succ, ver = summ.get("success"), summ.get("verdicts")
+    if succ is not None and ver is not None:
+        lo, hi = succ["confidence_interval_95"]
+        lines.append(
+            f"  verdicts: {ver['converged']} converged, {ver['diverged']} diverged, {ver['chart_exit']} chart exits; "
+            f"success rate {succ['rate']:.4g} (95% Wilson interval [{lo:.4g}, {hi:.4g}])"
+        )
+    unc = summ.get("uncertainty")
+    if unc is not None:
+        drawn = ", ".join(unc["parameters"]) or "no parameters"
+        lines.append(
+            f"  uncertainty (seed {unc['seed']}): {drawn}; input delay {unc['input_delay']} samples"
+            + ("" if unc["input_noise_std"] is None else f"; input noise std {unc['input_noise_std']}")
+        )
+    ranking = (summ.get("failure_influence") or {}).get("ranking") or []
+    if ranking and unc is not None:
+        lines.append(
+            "  failure predicted by: "
+            + ", ".join(
+                f"{r['quantity']} (eta2 {r['eta2']:.2f}, d {r['standardized_difference']:+.2f})" for r in ranking[:3]
+            )
+        )
     st = summ["statistics_complete_samples"]
     for key, label in (("tracking_error_final_max", "final tracking error"), ("relative_error_max", "max rel. error")):
         s = st[key]
@@ -124,5 +159,6 @@ def format_sweep(summ: dict, out: Path) -> str:
         lines.append(f"  … and {stopped - min(len(exits), 5)} more (see sweep.csv)")
     t = summ["timings_seconds"]
     lines.append(f"  time: build {t['verify_and_build']:.2f} s, closed loops {t['simulate']:.2f} s")
-    lines.append("  wrote " + written(out, "sweep.json", "sweep.csv", "sweep.png"))
+    files = ("sweep.json", "sweep.csv", "sweep.png") + (("failures.png",) if failures else ())
+    lines.append("  wrote " + written(out, *files))
     return "\n".join(lines)

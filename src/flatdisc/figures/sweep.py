@@ -73,3 +73,76 @@ def _draw(result: SweepResult, name: str) -> Callable[[Figure], None]:
         fit_width(title)
 
     return draw
+
+
+#: at most this many samples (the first by index) are drawn as points of the failure figure
+MAX_POINTS = 20000
+#: verdict → (colour, marker, label) of the failure figure
+_STYLE = {
+    "converged": ("C0", "o", "converged"),
+    "diverged": ("C3", "x", "diverged"),
+    "chart_exit": ("C1", "^", "chart exit"),
+}
+
+
+def failures_png(result: SweepResult, name: str, quantities: list[tuple[str, np.ndarray]], dpi: int = 150) -> bytes:
+    """The failure figure of :func:`failures_figure` as PNG bytes."""
+    return render_png(_draw_failures(result, name, quantities), figsize=(4.8, 3.8), dpi=dpi, rc=RC)
+
+
+def failures_figure(result: SweepResult, name: str, quantities: list[tuple[str, np.ndarray]]) -> Figure:
+    """The failure figure as a matplotlib Figure (Agg canvas, no pyplot)."""
+    return render_figure(_draw_failures(result, name, quantities), figsize=(4.8, 3.8), rc=RC)
+
+
+def _draw_failures(
+    result: SweepResult, name: str, quantities: list[tuple[str, np.ndarray]]
+) -> Callable[[Figure], None]:
+    """The samples over the two drawn quantities that predict failure best (``quantities``,
+    most influential first), one marker per verdict; over one quantity, the counts per
+    verdict in bins of it (stacked); with none, a note."""
+    verdict = np.array(result.verdict, dtype=object)
+    N = len(verdict)
+    shown = min(N, MAX_POINTS)
+
+    def draw(fig: Figure) -> None:
+        ax = fig.subplots(1, 1)
+        if len(quantities) >= 2:
+            (xl, xv), (yl, yv) = quantities[:2]
+            for key, (colour, marker, label) in _STYLE.items():
+                sel = np.flatnonzero(verdict[:shown] == key)
+                if sel.size:
+                    ax.scatter(
+                        xv[sel],
+                        yv[sel],
+                        s=6 if key == "converged" else 10,
+                        c=colour,
+                        marker=marker,
+                        linewidths=0.6,
+                        label=f"{label} ({int((verdict == key).sum())})",
+                    )
+            ax.set_xlabel(literal(shorten(xl)))
+            ax.set_ylabel(literal(shorten(yl)))
+        elif quantities:
+            (xl, xv) = quantities[0]
+            bins = np.linspace(float(xv.min()), float(xv.max()), 41)
+            data = [(xv[verdict == key], style) for key, style in _STYLE.items()]
+            data = [(v, st) for v, st in data if v.size]
+            ax.hist(
+                [v for v, _ in data],
+                bins=bins,
+                stacked=True,
+                color=[st[0] for _, st in data],
+                label=[f"{st[2]} ({v.size})" for v, st in data],
+            )
+            ax.set_xlabel(literal(shorten(xl)))
+            ax.set_ylabel("samples")
+        else:
+            ax.text(0.5, 0.5, "no drawn quantity varies", ha="center", va="center", transform=ax.transAxes)
+        if quantities:
+            ax.legend(loc="best", fontsize=7, framealpha=0.8)
+        note = f" (first {shown:,} shown)" if len(quantities) >= 2 and shown < N else ""
+        title = fig.suptitle(literal(f"{shorten(name)}: verdicts of {N:,} samples{note}"), fontsize=8)
+        fit_width(title)
+
+    return draw

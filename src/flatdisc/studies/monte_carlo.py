@@ -23,17 +23,29 @@ from ..chart_exit import ChartExit
 from ..config import Problem, read_text
 from ..config.loader import MAX_STATE  # where the plant counts as blown up
 from ..config.reader import real_text
+from ..config.uncertainty import UncertaintySpec, draw_noise, draw_static
 from ..control.controller import TrackingController
 from ..control.reference import discrete_reference
 from ..errors import ConfigError
 from ..figures.render import discard_stale, png_or_warning
-from ..figures.sweep import histogram_png
+from ..figures.sweep import failures_png, histogram_png
 from ..io.files import json_text, write_files
 from ..io.limits import MAX_RK4_SUBSTEPS, MAX_SAMPLE_STEPS, MAX_SAMPLES, MAX_STEPS, MAX_SUBSTEPS
 from ..io.progress import Progress
 from ..model.display import shown_text
+from ..simulation.batched_plant import ParametricPlant
 from ..simulation.chart_diagnosis import check_initial_state
-from ..simulation.sweep import COMPLETE, DEFAULT_CHUNK, SweepResult, box_samples, chunk_count, plant_for, sweep
+from ..simulation.sweep import (
+    COMPLETE,
+    CONVERGED,
+    DEFAULT_CHUNK,
+    VERDICTS,
+    SweepResult,
+    box_samples,
+    chunk_count,
+    plant_for,
+    sweep,
+)
 from .experiment import prepare
 
 DEFAULT_RADIUS = 0.05
@@ -55,6 +67,8 @@ class Study:
     accuracy: dict[str, Any] | None
     flat_outputs: list[str]
     timings: dict[str, float] = field(default_factory=dict)
+    uncertainty: UncertaintySpec | None = None
+    seed: int = 0
 
 
 def _on_manifold(system, x0: np.ndarray, *, box: bool) -> np.ndarray:
@@ -228,7 +242,7 @@ def run_study(
     initial: np.ndarray | None = None,
     *,
     samples: int | None = None,
-    seed: int = 0,
+    seed: int | None = None,
     radius: float = DEFAULT_RADIUS,
     integrator: str = "rk4",
     substeps: int = DEFAULT_SUBSTEPS,
@@ -237,15 +251,26 @@ def run_study(
     progress: bool = True,
     source: dict[str, Any] | None = None,
     chunk_size: int = DEFAULT_CHUNK,
+    uncertainty: UncertaintySpec | None | bool = True,
 ) -> Study:
     """Prepare the experiment of ``problem`` and run its closed loop from many initial
     states: ``initial`` (N, n) or (N, n + r), or ``samples`` points of the box
     initial_state ± radius. With the RK4 plant, the first ``check`` samples are run again
     with ``solve_ivp`` (the config's plant settings) and the differences are reported as
     the integrator's accuracy. The samples run in chunks of ``chunk_size`` (see
-    :func:`flatdisc.simulation.sweep.sweep`; the results do not depend on it)."""
+    :func:`flatdisc.simulation.sweep.sweep`; the results do not depend on it).
+
+    ``uncertainty`` (True: the config's ``[uncertainty]`` table, if any; False or None:
+    none; or an :class:`UncertaintySpec`) makes the plant differ from the model: sample i's
+    parameters, initial state, compensator and input noise are drawn from
+    ``SeedSequence(seed, spawn_key=(i, ·))`` (:mod:`flatdisc.config.uncertainty`), so they
+    depend on (seed, i) alone; ``seed`` None is the table's seed, else 0."""
 
     timings: dict[str, float] = {}
+    drawn = None
+    spec = problem.uncertainty if uncertainty is True else (uncertainty or None)
+    if seed is None:
+        seed = spec.seed if spec is not None and spec.seed is not None else 0
     count = len(np.atleast_2d(initial)) if initial is not None else int(samples or 0)
     require_limits(problem, count, integrator=integrator, substeps=int(substeps), check=int(check))
     t0 = time.perf_counter()
@@ -271,9 +296,16 @@ def run_study(
         with np.errstate(all="ignore"):
             v_c = ref.v[0] + K @ (model.phi(xi_c) - ref.z[0]) if len(ref.v) else np.zeros(model.n_v)
         check_initial_state(model, xi_c, v_c, where=f"{problem.source}: [simulation] (the centre of the box)")
-        x0 = box_samples(sim.initial_state, radius, samples, seed)
-        y0 = np.broadcast_to(np.array(sim.initial_compensator, dtype=float), (samples, r))
+        if spec is None:
+            x0 = box_samples(sim.initial_state, radius, samples, seed)
+            y0 = np.broadcast_to(np.array(sim.initial_compensator, dtype=float), (samples, r))
+        else:
+            drawn, x0, y0 = draw_static(spec, seed, range(samples), sim.initial_state, sim.initial_compensator, radius)
         source = {"kind": "box", "center": list(sim.initial_state), "radius": radius, "seed": seed, "samples": samples}
+        if spec is not None:
+            source["kind"] = "uncertainty"
+            if spec.initial_state is not None:  # the table's distributions, not the box ± radius
+                source["radius"] = None
     else:
         initial = np.atleast_2d(np.asarray(initial, dtype=float))
         x0 = initial[:, :n]
@@ -282,6 +314,14 @@ def run_study(
         else:
             y0 = np.broadcast_to(np.array(sim.initial_compensator, dtype=float), (len(x0), r))
         source = source or {"kind": "array", "samples": len(x0)}
+        if spec is not None:
+            if spec.initial_state is not None or spec.initial_compensator is not None:
+                raise ConfigError(
+                    f"{spec.source}: [uncertainty] initial_state/initial_compensator and given initial states "
+                    "exclude each other: remove one"
+                )
+            drawn, _, _ = draw_static(spec, seed, range(len(x0)), sim.initial_state, sim.initial_compensator, 0.0)
+            source = {**source, "seed": seed}
     if problem.system.manifolds:
         x0 = _on_manifold(problem.system, x0, box=initial is None)
     _require_finite_start(model, x0, y0)
@@ -290,8 +330,11 @@ def run_study(
     controller = TrackingController(K, ref)
     t1 = time.perf_counter()
     bar = Progress(steps * chunk_count(len(x0), chunk_size), f"sweep of {len(x0)}") if progress else None
+    bind = bind_exact = None
+    if spec is not None:
+        bind, bind_exact = _binders(problem, spec, drawn, seed, steps, integrator, substeps, plant_opts, checked)
     try:
-        plant = plant_for(problem.system, integrator, substeps=substeps, **plant_opts)
+        plant = None if bind is not None else plant_for(problem.system, integrator, substeps=substeps, **plant_opts)
         result = sweep(
             model,
             plant,
@@ -302,6 +345,8 @@ def run_study(
             record=checked,
             progress=bar,
             chunk_size=chunk_size,
+            bind=bind,
+            parameters=drawn,
         )
     finally:
         if bar is not None:
@@ -312,13 +357,43 @@ def run_study(
         t2 = time.perf_counter()
         plant = plant_for(problem.system, "solve_ivp", **plant_opts)
         exact = sweep(
-            model, plant, controller, x0[checked], y0[checked], reset_every=sim.reset_every, record=range(len(checked))
+            model,
+            plant,
+            controller,
+            x0[checked],
+            y0[checked],
+            reset_every=sim.reset_every,
+            record=range(len(checked)),
+            bind=bind_exact,
         )
         accuracy = _accuracy(result, exact, checked, plant_opts)
         timings["accuracy_check"] = time.perf_counter() - t2
     scheme = {**problem.map.params(), "inverse": model.inverse.method, "h": model.h}
     flat = [shown_text(e, problem.system.parameters) for e in vc.flat_outputs]  # numeric parameters by value
-    return Study(problem, result, source, scheme, accuracy, flat, timings)
+    return Study(problem, result, source, scheme, accuracy, flat, timings, spec, seed)
+
+
+def _binders(
+    problem, spec: UncertaintySpec, drawn: np.ndarray, seed: int, steps: int, integrator, substeps, opts, checked
+):
+    """The per-chunk plants of the sweep and of its solve_ivp check: sample i gets the
+    parameters drawn[i], the table's input delay and its input noise, drawn per chunk from
+    sample i's own noise stream (a function of (seed, i) only)."""
+    names = spec.parameter_names
+    main = ParametricPlant(problem.system, names, integrator=integrator, substeps=substeps, **opts)
+
+    def bind(idx: np.ndarray):
+        return main.bind(drawn[idx], spec.input_delay, draw_noise(spec, seed, idx.tolist(), steps))
+
+    if not checked:
+        return bind, None
+    ref = ParametricPlant(problem.system, names, integrator="solve_ivp", **opts)
+    chosen = np.asarray(checked)
+
+    def bind_exact(idx: np.ndarray):
+        return ref.bind(drawn[chosen[idx]], spec.input_delay, draw_noise(spec, seed, chosen[idx].tolist(), steps))
+
+    return bind, bind_exact
 
 
 def _accuracy(result: SweepResult, exact: SweepResult, checked: list[int], opts: dict) -> dict[str, Any]:
@@ -370,6 +445,115 @@ def _stats(values: np.ndarray) -> dict[str, float] | None:
     }
 
 
+#: the quantiles of the tracking errors in sweep.json
+QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95, 0.99)
+#: z of the two-sided 95 % interval (Φ⁻¹(0.975))
+Z95 = 1.959963984540054
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson's score interval for a binomial proportion: with p̂ = k/n,
+    (p̂ + z²/2n ± z √(p̂(1 − p̂)/n + z²/4n²)) / (1 + z²/n); (0, 1) for n = 0."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * np.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n)) / denom
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
+def success(r: SweepResult) -> dict[str, Any]:
+    """The success rate (verdict "converged") with its 95 % Wilson score interval."""
+    k, n = r.verdict.count(CONVERGED), r.count
+    lo, hi = wilson_interval(k, n)
+    return {
+        "converged": k,
+        "of": n,
+        "rate": k / n if n else None,
+        "confidence_interval_95": [lo, hi],
+        "method": "Wilson score interval, z = 1.96",
+    }
+
+
+def error_quantiles(r: SweepResult) -> dict[str, Any]:
+    """Quantiles of the final and of the maximum tracking error (each the max over the flat
+    outputs) over the complete samples (the others stopped early: see ``counts``)."""
+    ok = np.array([s == COMPLETE for s in r.status], dtype=bool)
+
+    def q(values: np.ndarray) -> dict[str, float] | None:
+        if not values.size:
+            return None
+        qs = np.quantile(values, QUANTILES)
+        return {
+            **{f"q{round(100 * a):02d}": float(v) for a, v in zip(QUANTILES, qs, strict=True)},
+            "max": float(values.max()),
+        }
+
+    final = r.tracking_error_final.max(axis=1, initial=0.0)[ok]
+    peak = r.tracking_error_max.max(axis=1, initial=0.0)[ok]
+    return {"samples": int(ok.sum()), "over": "complete samples", "final": q(final), "max": q(peak)}
+
+
+def drawn_quantities(study: Study) -> list[tuple[str, np.ndarray]]:
+    """The per-sample drawn values that vary: the plant parameters, then the initial state
+    and compensator entries whose values are not all equal."""
+    p, r = study.problem, study.result
+    out = []
+    names = study.uncertainty.parameter_names if study.uncertainty is not None else ()
+    out += [(name, r.parameters[:, j]) for j, name in enumerate(names)]
+    xs = [f"{s}_0" for s in p.system.states] + [f"{s}_0" for s in p.certificate.compensator_states]
+    cols = np.concatenate([r.x0, r.y0], axis=1)
+    out += [(name, cols[:, j]) for j, name in enumerate(xs)]
+    return [(name, v) for name, v in out if v.size and np.ptp(v) > 0]
+
+
+#: the number of quantile bins of a drawn quantity in :func:`failure_influence`
+INFLUENCE_BINS = 10
+INFLUENCE_METHOD = (
+    "per drawn quantity, with F the failure indicator (verdict not 'converged'): the correlation ratio "
+    "eta2 = sum_b n_b (F̄_b - F̄)² / sum_i (F_i - F̄)² over 10 equally populated bins of the quantity "
+    "(the share of the variance of F explained by the quantity, 0..1; also a two-sided failure region, "
+    "e.g. a stability interval), ranked by eta2; and the standardized difference of means "
+    "d = (mean over the failed - mean over the converged) / standard deviation over all samples"
+)
+
+
+def failure_influence(study: Study) -> dict[str, Any]:
+    """Which drawn quantities predict failure (:data:`INFLUENCE_METHOD`): per quantity the
+    correlation ratio η² of the failure indicator F over 10 equally populated bins of the
+    quantity, η² = Σ_b n_b (F̄_b − F̄)² / Σ_i (F_i − F̄)² ∈ [0, 1], and the standardized
+    difference of means d = (x̄_failed − x̄_converged)/s (s the standard deviation over all
+    samples); ranked by η² (then |d|). Empty where all samples converged or all failed."""
+    r = study.result
+    failed = np.array([v != CONVERGED for v in r.verdict], dtype=bool)
+    rows = []
+    if failed.any() and not failed.all():
+        F = failed.astype(float)
+        total = float(((F - F.mean()) ** 2).sum())
+        for name, v in drawn_quantities(study):
+            s = float(np.std(v))
+            mf, ms = float(v[failed].mean()), float(v[~failed].mean())
+            order = np.argsort(v, kind="stable")
+            between = sum(
+                len(b) * (F[b].mean() - F.mean()) ** 2 for b in np.array_split(order, INFLUENCE_BINS) if len(b)
+            )
+            rows.append(
+                {
+                    "quantity": name,
+                    "eta2": float(between / total),
+                    "standardized_difference": (mf - ms) / s,
+                    "mean_failed": mf,
+                    "mean_converged": ms,
+                    "std": s,
+                    "failed_range": [float(v[failed].min()), float(v[failed].max())],
+                    "converged_range": [float(v[~failed].min()), float(v[~failed].max())],
+                }
+            )
+        rows.sort(key=lambda row: (-row["eta2"], -abs(row["standardized_difference"])))
+    return {"method": INFLUENCE_METHOD, "failed": int(failed.sum()), "ranking": rows}
+
+
 def study_summary(study: Study) -> dict[str, Any]:
     """The content of ``sweep.json``: the statistics of all samples and the per-sample
     records of the first :data:`PER_SAMPLE_JSON` (``per_sample_shown`` says how many of
@@ -378,6 +562,7 @@ def study_summary(study: Study) -> dict[str, Any]:
     ok = np.array([s == COMPLETE for s in r.status], dtype=bool)
     track_max = r.tracking_error_final.max(axis=1) if r.tracking_error_final.size else np.zeros(r.count)
     per = []
+    names = study.uncertainty.parameter_names if study.uncertainty is not None else ()
     shown = min(r.count, PER_SAMPLE_JSON)
     for i in range(shown):
         per.append(
@@ -395,6 +580,9 @@ def study_summary(study: Study) -> dict[str, Any]:
                 "tracking_error_final_max": float(track_max[i]),
                 "relative_error_max": float(r.relative_error_max[i]),
                 "flatness_residual_max": float(r.flatness_residual_max[i]),
+                "verdict": r.verdict[i],
+                "tracking_error_max": r.tracking_error_max[i],
+                "parameters": dict(zip(names, r.parameters[i].tolist(), strict=True)),
             }
         )
     return {
@@ -415,6 +603,18 @@ def study_summary(study: Study) -> dict[str, Any]:
             "relative_error_max": _stats(r.relative_error_max[ok]),
             "flatness_residual_max": _stats(r.flatness_residual_max[ok]),
         },
+        "verdicts": {v: r.verdict.count(v) for v in VERDICTS},
+        "success": success(r),
+        "tracking_error_quantiles": error_quantiles(r),
+        "uncertainty": None
+        if study.uncertainty is None
+        else {
+            "seed": study.seed,
+            **study.uncertainty.to_dict(
+                [str(s) for s in p.system.states], [str(s) for s in p.certificate.compensator_states]
+            ),
+        },
+        "failure_influence": failure_influence(study),
         "timings_seconds": dict(study.timings),
         "per_sample_shown": {"records": shown, "of": r.count, "all_samples_in": "sweep.csv"},
         "per_sample": per,
@@ -434,12 +634,17 @@ def study_table_pieces(study: Study, rows: int = CSV_ROWS_PER_PIECE) -> Iterator
     xs = [str(s) for s in p.system.states]
     ys = [str(s) for s in p.certificate.compensator_states]
     m = r.tracking_error_final.shape[1]
+    names = study.uncertainty.parameter_names if study.uncertainty is not None else ()
     header = (
         ["index", "status", "steps_completed", "exit_step", "exit_time", "reason"]
         + [f"{x}_0" for x in xs]
         + [f"{y}_0" for y in ys]
         + [f"tracking_error_final_{j + 1}" for j in range(m)]
         + ["tracking_error_final_max", "relative_error_max", "flatness_residual_max", "chart_exit"]
+        + ["verdict"]
+        + [f"tracking_error_max_{j + 1}" for j in range(m)]
+        + ["tracking_error_max_max"]
+        + [f"param_{name}" for name in names]
     )
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
@@ -464,6 +669,10 @@ def study_table_pieces(study: Study, rows: int = CSV_ROWS_PER_PIECE) -> Iterator
             map(repr, r.relative_error_max[sl].tolist()),
             map(repr, r.flatness_residual_max[sl].tolist()),
             [labels.get(c, "") for c in r.chart_exit[sl].tolist()],
+            r.verdict[sl],
+            *(map(repr, col) for col in r.tracking_error_max[sl].T.tolist()),
+            map(repr, r.tracking_error_max[sl].max(axis=1, initial=0.0).tolist()),
+            *(map(repr, col) for col in r.parameters[sl].T.tolist()),
         ]
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerows(zip(*columns, strict=True))
@@ -475,11 +684,28 @@ def write_study(study: Study, out_dir: Path) -> dict[str, Any]:
     atomically as one set (the figure rendered first); return the summary."""
     t0 = time.perf_counter()
     png = png_or_warning(lambda: histogram_png(study.result, study.problem.name), "sweep.png")
-    study.timings["write"] = time.perf_counter() - t0  # the figure; the CSV is written with the set
+    figure = {} if png is None else {"sweep.png": png}
+    if study.uncertainty is not None:  # the failures over the two most influential drawn quantities
+        fail = png_or_warning(lambda: failures_png(study.result, study.problem.name, influential(study)), FAILURES_PNG)
+        if fail is not None:
+            figure[FAILURES_PNG] = fail
+    study.timings["write"] = time.perf_counter() - t0  # the figures; the CSV is written with the set
     summ = study_summary(study)
     text = json_text(summ)
-    figure = {} if png is None else {"sweep.png": png}
     write_files(out_dir, {"sweep.csv": lambda: study_table_pieces(study), **figure, "sweep.json": text})
-    if png is None:  # not drawn: no sweep.png of an earlier run beside the new files
-        discard_stale(out_dir, "sweep.png")
+    for name in ("sweep.png", FAILURES_PNG):  # not drawn: no PNG of an earlier run beside the new files
+        if name not in figure:
+            discard_stale(out_dir, name)
     return summ
+
+
+#: the failure figure of a sweep with [uncertainty]
+FAILURES_PNG = "failures.png"
+
+
+def influential(study: Study, count: int = 2) -> list[tuple[str, np.ndarray]]:
+    """The ``count`` drawn quantities ranked first by :func:`failure_influence` (the first
+    drawn ones where none failed or all did), with their per-sample values."""
+    values = dict(drawn_quantities(study))
+    ranked = [row["quantity"] for row in failure_influence(study)["ranking"]] or list(values)
+    return [(name, values[name]) for name in ranked[:count]]
