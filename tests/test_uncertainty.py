@@ -284,3 +284,34 @@ def test_api_arguments(di, tmp_path):
     cols = dict(zip(header.split(","), first.split(","), strict=True))
     assert float(cols["param_b"]) == res.parameters["b"][0] and cols["verdict"] == res.verdict[0]
     assert res.to_dict()["uncertainty"]["seed"] == 1  # seed= wins over the table's
+
+
+def test_seed_example_delay_and_noise_without_parameters():
+    """A table without parameters (the seed example has none): per-sample initial states,
+    delay and noise; noise of std 0 and no noise are the same loop."""
+    table = {"input_delay": 1, "input_noise": [0.01, 0.01], "initial_state": {"radius": 0.02}}
+    res = fd.sweep(None, samples=4, check=1, progress=False, uncertainty=table)
+    quiet = fd.sweep(None, samples=4, check=1, progress=False, uncertainty={**table, "input_noise": [0.0, 0.0]})
+    without = {k: v for k, v in table.items() if k != "input_noise"}
+    none = fd.sweep(None, samples=4, check=0, progress=False, uncertainty=without)
+    assert res.parameters == {} and res.batch.parameters.shape == (4, 0)
+    assert np.array_equal(res.x0, quiet.x0) and not np.array_equal(res.tracking_error_max, quiet.tracking_error_max)
+    acc = res.to_dict()["integrator"]["accuracy"]
+    assert acc["same_outcome"] and acc["max_plant_state_difference"] < 1e-6  # RK4 vs solve_ivp, same delay and noise
+    assert np.array_equal(none.tracking_error_max, quiet.tracking_error_max)
+
+
+def test_cli_text_and_no_uncertainty(tmp_path, capsys):
+    import json
+
+    from flatdisc import cli
+
+    out = tmp_path / "o"
+    assert cli.main(["sweep", str(DI), "--samples", "30", "--check", "0", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "success rate" in text and "95% Wilson interval" in text and "failure predicted by: b" in text
+    assert (out / "failures.png").exists() and json.loads((out / "sweep.json").read_text())["uncertainty"]["seed"] == 3
+    assert cli.main(["sweep", str(DI), "--samples", "5", "--check", "0", "--no-uncertainty", "--out", str(out)]) == 0
+    data = json.loads((out / "sweep.json").read_text())
+    assert data["uncertainty"] is None and data["verdicts"]["converged"] == 5 and not (out / "failures.png").exists()
+    capsys.readouterr()

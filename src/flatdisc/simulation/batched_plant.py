@@ -116,7 +116,8 @@ class ParametricPlant:
     def bind(self, p: np.ndarray, delay: int = 0, noise: np.ndarray | None = None) -> BoundPlant:
         """The plant of a chunk of B samples: p (B, q) drawn parameters, ``delay`` d ≥ 0
         samples, ``noise`` (B, steps, m) or None."""
-        return BoundPlant(self, np.asarray(p, dtype=float).reshape(-1, len(self.names)), int(delay), noise)
+        p = np.asarray(p, dtype=float)
+        return BoundPlant(self, p.reshape(len(p), len(self.names)), int(delay), noise)
 
 
 class BoundPlant:

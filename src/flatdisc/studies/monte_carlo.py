@@ -300,7 +300,9 @@ def run_study(
             x0 = box_samples(sim.initial_state, radius, samples, seed)
             y0 = np.broadcast_to(np.array(sim.initial_compensator, dtype=float), (samples, r))
         else:
+            t_draw = time.perf_counter()
             drawn, x0, y0 = draw_static(spec, seed, range(samples), sim.initial_state, sim.initial_compensator, radius)
+            timings["draw"] = time.perf_counter() - t_draw
         source = {"kind": "box", "center": list(sim.initial_state), "radius": radius, "seed": seed, "samples": samples}
         if spec is not None:
             source["kind"] = "uncertainty"
@@ -320,7 +322,9 @@ def run_study(
                     f"{spec.source}: [uncertainty] initial_state/initial_compensator and given initial states "
                     "exclude each other: remove one"
                 )
+            t_draw = time.perf_counter()
             drawn, _, _ = draw_static(spec, seed, range(len(x0)), sim.initial_state, sim.initial_compensator, 0.0)
+            timings["draw"] = time.perf_counter() - t_draw
             source = {**source, "seed": seed}
     if problem.system.manifolds:
         x0 = _on_manifold(problem.system, x0, box=initial is None)
