@@ -315,3 +315,13 @@ def test_cli_text_and_no_uncertainty(tmp_path, capsys):
     data = json.loads((out / "sweep.json").read_text())
     assert data["uncertainty"] is None and data["verdicts"]["converged"] == 5 and not (out / "failures.png").exists()
     capsys.readouterr()
+
+
+def test_solve_ivp_plant_takes_the_drawn_parameters(di):
+    """integrator="solve_ivp": the per-sample solve_ivp plant with p as arguments gives the
+    batched RK4's verdicts (RK4 is exact for x'' = b u with u held) and errors to its tolerance."""
+    rk4 = fd.sweep(di, samples=12, check=0, progress=False)
+    ivp = fd.sweep(di, samples=12, integrator="solve_ivp", progress=False)
+    assert ivp.verdict == rk4.verdict and np.array_equal(ivp.parameters["b"], rk4.parameters["b"])
+    ok = np.array(rk4.status) == "complete"
+    np.testing.assert_allclose(ivp.tracking_error_max[ok], rk4.tracking_error_max[ok], rtol=1e-7, atol=1e-9)

@@ -136,6 +136,9 @@ class SweepResult:
             f"{d['samples']} closed loops of {d['steps']} steps of h = {d['h']} s: {c['complete']} complete, "
             f"{c['chart_exit']} left the chart, {c['plant_failure']} plant failures",
             "" if st is None else f"final tracking error: median {st['median']:.3e}, max {st['max']:.3e}",
+            "success rate {:.4g} (95% Wilson interval [{:.4g}, {:.4g}])".format(
+                d["success"]["rate"], *d["success"]["confidence_interval_95"]
+            ),
         )
 
 

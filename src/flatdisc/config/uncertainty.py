@@ -285,14 +285,38 @@ def draw_static(
     return p, x0, y0
 
 
-def draw_noise(spec: UncertaintySpec, seed: int, indices: Sequence[int], steps: int) -> np.ndarray | None:
-    """The input noise w (B, steps, m) of the samples ``indices`` (None without noise):
-    w[b, k, j] = σ_j · ζ, ζ the standard normals of sample i's noise stream, step by step."""
+#: steps of input noise drawn at a time per sample (bounds the memory of a chunk's noise)
+NOISE_BLOCK = 256
+
+
+class NoiseStream:
+    """The input noise w[k] (B, m) of the samples ``indices``, step by step:
+    w[b, k, j] = σ_j ζ, ζ the standard normals of sample i's noise stream
+    (:func:`sample_rng` (seed, i, 1)) in the order (k, j). Drawn :data:`NOISE_BLOCK` steps at
+    a time (a Generator's normals drawn in blocks are the same sequence as drawn at once),
+    so a chunk holds B × NOISE_BLOCK × m values whatever the horizon."""
+
+    def __init__(self, std: Sequence[float], seed: int, indices: Sequence[int]) -> None:
+        self.std = np.asarray(std, dtype=float)
+        self.rngs = [sample_rng(seed, i, 1) for i in indices]
+        self.start = 0
+        self.block = np.zeros((len(self.rngs), 0, len(self.std)))
+
+    def at(self, k: int) -> np.ndarray:
+        """w[k] of every sample of the chunk, (B, m); steps are asked for in increasing order."""
+        k = int(k)
+        if k < self.start:
+            raise ValueError(f"noise of step {k} asked after step {self.start}")  # pragma: no cover - loop order
+        while k >= self.start + self.block.shape[1]:
+            self.start += self.block.shape[1]
+            m = len(self.std)
+            self.block = np.stack([g.standard_normal((NOISE_BLOCK, m)) for g in self.rngs]) * self.std
+        return self.block[:, k - self.start]
+
+
+def draw_noise(spec: UncertaintySpec, seed: int, indices: Sequence[int], steps: int) -> NoiseStream | None:
+    """The input noise of the samples ``indices`` (:class:`NoiseStream`; None without
+    noise). ``steps`` is the horizon (the stream is drawn lazily)."""
     if not spec.noisy:
         return None
-    std = np.asarray(spec.input_noise, dtype=float)
-    out = np.empty((len(indices), int(steps), len(std)))
-    for b, i in enumerate(indices):
-        out[b] = sample_rng(seed, i, 1).standard_normal((int(steps), len(std)))
-    out *= std
-    return out
+    return NoiseStream(spec.input_noise, seed, indices)

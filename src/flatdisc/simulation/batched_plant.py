@@ -12,6 +12,8 @@ Samples whose state becomes non-finite or exceeds :data:`BLOW_UP` are flagged, n
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
 from ..errors import ConfigError, PlantError
@@ -66,6 +68,12 @@ class BatchedPlant:
         return out, ok, errors
 
 
+class NoiseSource(Protocol):
+    """Input noise by step: ``at(k)`` is w[k] of a chunk's samples, (B, m), for k = 0, 1, …"""
+
+    def at(self, k: int) -> np.ndarray: ...
+
+
 class ParametricPlant:
     """The plant x' = f(x, u, p) of a sweep with model–plant mismatch: the parameters
     ``names`` are arguments p (one row per sample), the others substituted as in
@@ -113,9 +121,9 @@ class ParametricPlant:
             base._f = sp.lambdify([*system.states, *system.inputs, *self.p_syms], f, modules="math", cse=True)
             self.base = base
 
-    def bind(self, p: np.ndarray, delay: int = 0, noise: np.ndarray | None = None) -> BoundPlant:
+    def bind(self, p: np.ndarray, delay: int = 0, noise: NoiseSource | None = None) -> BoundPlant:
         """The plant of a chunk of B samples: p (B, q) drawn parameters, ``delay`` d ≥ 0
-        samples, ``noise`` (B, steps, m) or None."""
+        samples, ``noise`` (``noise.at(k)``: w[k] of the B samples, (B, m)) or None."""
         p = np.asarray(p, dtype=float)
         return BoundPlant(self, p.reshape(len(p), len(self.names)), int(delay), noise)
 
@@ -126,7 +134,7 @@ class BoundPlant:
 
     per_sample = True
 
-    def __init__(self, owner: ParametricPlant, p: np.ndarray, delay: int, noise: np.ndarray | None) -> None:
+    def __init__(self, owner: ParametricPlant, p: np.ndarray, delay: int, noise: NoiseSource | None) -> None:
         self.owner, self.p, self.delay, self.noise = owner, p, delay, noise
         B = len(p)
         self._first = np.zeros((B, owner.m))  # u[0], held while k < d
@@ -150,7 +158,7 @@ class BoundPlant:
             self._line[slot, rows] = u
             u = held
         if self.noise is not None:
-            u = u + self.noise[rows, k]
+            u = u + self.noise.at(k)[rows]
         return u
 
     def advance_batch(

@@ -5,6 +5,14 @@ of ``flatdisc run`` from many initial states, batched; outputs ``sweep.csv``,
 Initial states come from a CSV file or are drawn uniformly from a box around the config's
 [simulation] initial_state (see :func:`box_samples`); the compensator starts at the
 config's initial_compensator unless the file gives it.
+
+With an ``[uncertainty]`` table (:mod:`flatdisc.config.uncertainty`) the plant is not the
+model: sample i's plant parameters, initial state, compensator and input noise are drawn
+from its own streams (a function of (seed, i) alone) and its plant receives u[k − d] + w[k];
+the controller keeps the nominal model. Every sweep reports per sample the verdict of
+``flatdisc run``'s convergence criterion, and over all samples the success rate with its
+Wilson interval, quantiles of the final and maximum tracking errors, and which drawn
+quantities predict failure (:func:`failure_influence`; ``failures.png`` with a table).
 """
 
 from __future__ import annotations
