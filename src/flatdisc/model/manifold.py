@@ -193,13 +193,15 @@ class Manifold:
             w = np.stack(
                 [Om[..., 2, 1] - Om[..., 1, 2], Om[..., 0, 2] - Om[..., 2, 0], Om[..., 1, 0] - Om[..., 0, 1]], -1
             )
-            return (R @ _expm_so3(h * w / 2)).reshape(q.shape)
+            # in increment form R + R(exp(ŵ) − I): forming I + … first rounds the same way at
+            # every step of a slowly varying rate, and the defect then grows linearly
+            return (R + R @ (_expm_so3(h * w / 2) - np.eye(3))).reshape(q.shape)
         w = qdot - (q * qdot).sum(axis=-1, keepdims=True) * q
         nw = np.sqrt((w**2).sum(axis=-1, keepdims=True))
         th = h * nw
         with np.errstate(invalid="ignore", divide="ignore"):
             sinc = np.where(nw > 0, np.sin(th) / np.where(nw > 0, nw, 1.0), h)
-        return np.cos(th) * q + sinc * w
+        return q + (-2.0 * np.sin(th / 2) ** 2 * q + sinc * w)  # cos θ − 1 = −2 sin²(θ/2)
 
 
 def _hat_np(w: np.ndarray) -> np.ndarray:
@@ -225,7 +227,7 @@ def _expm_so3(w: np.ndarray) -> np.ndarray:
     safe = np.where(small, 1.0, th)
     a = np.where(small, 1 - th**2 / 6 + th**4 / 120, np.sin(safe) / safe)
     b = np.where(small, 0.5 - th**2 / 24 + th**4 / 720, (1 - np.cos(safe)) / safe**2)
-    return np.eye(3) + a * W + b * (W @ W)
+    return np.eye(3) + (a * W + b * (W @ W))
 
 
 def manifold_dimension(n: int, manifolds: Sequence[Manifold]) -> int:
