@@ -1,5 +1,6 @@
 """`flatdisc sweep [CONFIG] (--initial-states FILE | --samples N) [--seed S] [--radius R]
-[--integrator rk4|solve_ivp] [--substeps K] [--check M] [--chunk-size C] [--out DIR] [--json] [--allow-unstable]`."""
+[--integrator rk4|solve_ivp] [--substeps K] [--check M] [--chunk-size C] [--out DIR] [--json] [--allow-unstable]
+[--no-uncertainty]`; a config's [uncertainty] table makes the plant differ from the model per sample."""
 
 from __future__ import annotations
 
@@ -39,7 +40,10 @@ def register(sub: argparse._SubParsersAction) -> None:
             "generator seeded by --seed); the compensator starts at initial_compensator. --initial-states FILE "
             "reads a CSV file with one initial state per row: n numbers (x) or n + r (x, y), optionally a "
             "header row naming the columns (the state names, then optionally the compensator names); "
-            "'#' lines are comments. Samples that leave the chart are recorded, never dropped."
+            "'#' lines are comments. Samples that leave the chart are recorded, never dropped. With an "
+            "[uncertainty] table the plant of each sample gets drawn parameters, initial state, compensator, "
+            "input delay and input noise (the controller keeps the nominal model); sweep.json then reports the "
+            "success rate with its Wilson interval and which drawn quantities predict failure (failures.png)."
         ),
     )
     p.add_argument("config", type=Path, nargs="?", default=None, help="config file (default: the bundled seed example)")
