@@ -325,3 +325,14 @@ def test_solve_ivp_plant_takes_the_drawn_parameters(di):
     assert ivp.verdict == rk4.verdict and np.array_equal(ivp.parameters["b"], rk4.parameters["b"])
     ok = np.array(rk4.status) == "complete"
     np.testing.assert_allclose(ivp.tracking_error_max[ok], rk4.tracking_error_max[ok], rtol=1e-7, atol=1e-9)
+
+
+def test_given_initial_states_with_uncertainty(di):
+    """Given initial states: the parameters are still drawn per sample index; an
+    [uncertainty] initial_state table with them is refused."""
+    states = np.array([[1.0, 0.0], [0.5, 0.0], [0.2, 0.1]])
+    with pytest.raises(fd.ConfigError, match="exclude each other"):
+        fd.sweep(di, initial_states=states, check=0, progress=False)
+    res = fd.sweep(_with(di, initial_state=None), initial_states=states, check=0, progress=False)
+    box = fd.sweep(di, samples=3, check=0, progress=False)
+    assert np.array_equal(res.x0, states) and np.array_equal(res.parameters["b"], box.parameters["b"])
