@@ -189,7 +189,9 @@ def _defect_draw(
             ax.semilogy(t, np.maximum(d, DEFECT_FLOOR), ls=_STYLES[j % len(_STYLES)], lw=0.9, label=literal(label))
         ax.axhline(1e-13, color="0.6", lw=0.7, ls=":", label="1e-13")
         ax.set_xlabel("time $t$ [s]")
-        ax.set_ylabel(literal(f"defect {measure}"))
+        # the norms as mathtext (a literal "_F" would print as an underscore)
+        parts = [literal(p) for p in measure.split("‖RᵀR − I‖_F")]
+        ax.set_ylabel("defect " + r"$\Vert R^{\top}R - I\Vert_F$".join(parts))
         fit_width(ax.set_title(literal(title)))
         ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.02, 0.5), title="scheme", title_fontsize=6)
 
