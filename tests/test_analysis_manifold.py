@@ -14,6 +14,7 @@ import sympy as sp
 from flatdisc.analysis.chart import block_chart, exp_step_exprs, state_chart
 from flatdisc.analysis.generic import FLOAT
 from flatdisc.analysis.manifold_report import analyze_manifold_problem, discretize_manifold
+from flatdisc.analysis.manifold_schemes import lie_euler_system, pull_back
 from flatdisc.analysis.report import analyze_file
 from flatdisc.analysis.schemes import discretize_problem
 from flatdisc.cli import bundled_example
@@ -214,3 +215,62 @@ def test_cli_text_and_json(cli):
     assert code == 2 and "MAX_ANALYZE_STATES" in err
     code, _, err = cli("analyze", str(bundled_example("unicycle")), "--scheme", "lie-euler")
     assert code == 2 and "manifold" in err
+
+
+def so3_kinematics(rates: int):
+    """R' = R ω̂ with ω = (w1, …, w_rates, 0, …) on SO(3), Lie–Euler at h = 1/10, in the
+    chart centred at a rotation about z (and the ambient map)."""
+    R = sp.symbols("R11 R12 R13 R21 R22 R23 R31 R32 R33", real=True)
+    block = Manifold("SO3", R)
+    w = sp.symbols(f"w1:{rates + 1}", real=True)
+    om = [*w, *[0] * (3 - rates)]
+    from flatdisc.model.manifold import hat
+
+    field = list(sp.Matrix(3, 3, list(R)) * hat(om))
+    p0 = np.array([[0.6, -0.8, 0], [0.8, 0.6, 0], [0, 0, 1.0]]).reshape(-1)
+    chart = state_chart(R, [block], p0)
+    amb = lie_euler_system(
+        R, w, field, [block], sp.Rational(1, 10), {}, name="so3", label="lie-euler", operating_point=tuple(p0)
+    )
+    return amb, chart, block
+
+
+def test_lie_euler_evaluator_is_the_jacobian_of_its_map():
+    """The staged chain rule of the Lie–Euler evaluator (Rodrigues in 3 variables) = the
+    Jacobian of the composed symbolic map, on SO(3) and on S² with a Euclidean entry."""
+    rng = np.random.default_rng(6)
+    amb, _, block = so3_kinematics(2)
+    x, a, b, c = sp.symbols("x a b c", real=True)
+    s2 = Manifold("S2", (a, b, c))
+    u = sp.symbols("u1:3", real=True)
+    field2 = [u[0] * a, b * u[1] - c * x, c * x - a * u[1], a * u[1] - b * u[0]]
+    amb2 = lie_euler_system((x, a, b, c), u, field2, [s2], sp.Rational(1, 7), {}, name="s2", label="l")
+    for ds, point in (
+        (amb, lambda: block.project(rng.normal(size=9))),
+        (amb2, lambda: np.concatenate([[0.4], s2.project(rng.normal(size=3))])),
+    ):
+        fn = sp.lambdify([*ds.states, *ds.inputs], list(ds.map))  # the composed map, for the values
+        ev = ds.evaluator({}, FLOAT)
+        for _ in range(3):
+            q, v = point(), rng.uniform(-0.5, 0.5, size=ds.m)
+            val, D = ev(q, v)
+            p = np.concatenate([q, v])
+            assert np.allclose(val, fn(*p), atol=1e-14)
+            eps = 1e-6  # central differences: error O(eps²) ≈ 1e-12, rounding ≈ 1e-10
+            cols = [(np.array(fn(*(p + eps * e))) - np.array(fn(*(p - eps * e)))) / (2 * eps) for e in np.eye(p.size)]
+            assert np.allclose(D, np.array(cols).T, atol=1e-8)
+
+
+def test_lie_euler_on_so3_verdicts():
+    """Lie–Euler of R' = Rω̂: with three rates it is flat (∂f/∂u has rank n = 3: D₁ = T M);
+    with two, D₁ = 0: im ∂f/∂w turns with w along each fibre, so the test stalls at once (not
+    forward flat) while the continuous system is flat; Euler leaves SO(3) (9 ambient states
+    > MAX_ANALYZE_STATES, so it is only measured)."""
+    from flatdisc.analysis.forward_flatness import forward_flatness
+    from flatdisc.analysis.manifold_schemes import one_step_defect
+
+    for rates, flat, dims in ((3, True, (3,)), (2, False, (0,))):
+        amb, chart, block = so3_kinematics(rates)
+        assert one_step_defect(amb, chart, [block]) < 1e-14
+        test = forward_flatness(pull_back(amb, chart, label="lie-euler, in the chart"), seed=0)
+        assert test.flat is flat and test.dimensions == dims and test.clear_cut

@@ -21,25 +21,30 @@ still run.
 
 from __future__ import annotations
 
+import random
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import numpy as np
 import sympy as sp
 
 from ..certificate.verify import VerifiedCertificate, verify
 from ..config import Problem
 from ..errors import ConfigError, FlatdiscError
 from ..io.limits import MAX_ANALYZE_STATES, require_analyze_states
+from ..maps.names import scheme_name
 from ..model.display import shown_text
 from ..model.expressions import parse_expression
-from ..model.manifold import KINDS, manifold_dimension
+from ..model.manifold import KINDS, StateSpace, manifold_dimension
 from ..model.system import ContinuousSystem
+from ..scheme.linear_scheme import discretize_linear
 from .chart import Chart
 from .discrete import DiscreteSystem
 from .flat_output import check_continuous_flat_output
-from .generic import numerical
+from .generic import numerical, rational_point, sample_parameters
 from .manifold_schemes import (
+    DEFECT_POINTS,
     KEEPING,
     LEAVES_TOL,
     ManifoldInfo,
@@ -155,8 +160,6 @@ def discretize_manifold(
     if scheme == "flat":
         ambient = None
         ds = flat_chart_system(vc, problem.map, hs, chart, name=problem.name, operating_point=point)
-        from ..maps.names import scheme_name
-
         label = f"flat, {scheme_name(problem.map)}"
     elif scheme == "lie-euler":
         ambient = lie_euler_system(
@@ -174,12 +177,15 @@ def discretize_manifold(
     else:
         ambient = discretize_problem(problem, scheme, system=which, vc=vc)
         label = ambient.scheme or scheme
+    how = "at random chart points"
     if ambient is not None:
         defect = numerical(lambda: one_step_defect(ambient, chart, cs.manifolds, seed=seed), "one-step defect")
-    else:
-        # F_h = Φ⁻¹(…) lands on M as Φ⁻¹ does; measured in ambient coordinates for the report
-        defect = _flat_defect(ds, chart, cs, seed)
-    leaves = defect > LEAVES_TOL
+    else:  # F_h = Φ⁻¹(…) lands on M as Φ⁻¹ does: measured with the given Φ⁻¹, in ambient coordinates
+        measured, how = numerical(lambda: _flat_defect(problem, vc, chart, seed), "one-step defect")
+        defect = measured
+        how = f"at random chart points, {how}"
+    leaves = defect is not None and defect > LEAVES_TOL
+    shown = "not measured" if defect is None else f"{defect:.1e}"
     if scheme in KEEPING:
         if ambient is not None:
             require_analyze_states(d, f"{problem.source}: {label} in the chart ({d} states)")
@@ -199,11 +205,11 @@ def discretize_manifold(
                 known_flat_output=ds.known_flat_output,
             )
         note = (
-            f"keeps the manifold (one-step defect {defect:.1e} at random chart points); analysed in the local "
+            f"keeps the manifold (one-step defect {shown} {how}); analysed in the local "
             f"chart: {d} coordinates for {N} ambient entries"
         )
         if leaves:  # not expected: Φ⁻¹ lands on M (verified), the exponential step is a rotation
-            note += f" (the defect {defect:.1e} is above rounding: the chart map is C⁻¹ of points off M)"
+            note += f" (the defect {shown} is above rounding: the chart map is C⁻¹ of points off M)"
         info = ManifoldInfo("chart", chart.name, chart.short_name, defect, leaves, N, d, note)
     else:
         require_analyze_states(
@@ -224,60 +230,42 @@ def discretize_manifold(
     return ds, info
 
 
-def _flat_defect(ds: DiscreteSystem, chart: Chart, cs: ContinuousSystem, seed: int) -> float:
-    """The defect of C(F_h in the chart): 0 to rounding (C maps into M exactly); computed
-    the same way as for the ambient schemes, so that the column means the same."""
-    amb = DiscreteSystem(
-        chart.coords,
-        ds.inputs,
-        None,
-        ds.parameters,
-        name=ds.name,
-        scheme=ds.scheme,
-        operating_point=None,
-        factory=_ambient_factory(ds, chart),
-    )
-    import random
-
-    import numpy as np
-
-    from ..model.manifold import StateSpace
-    from .generic import FLOAT, rational_point, sample_parameters
-
+def _flat_defect(problem: Problem, vc: VerifiedCertificate, chart: Chart, seed: int) -> tuple[float | None, str]:
+    """The one-step defect of F_h in ambient coordinates, ξ⁺ = Φ⁻¹(A_hΦ(ξ) + B_hv) with the
+    certificate's closed-form Φ⁻¹, at ξ = C(η) for random chart points η and inputs v; None
+    without a closed-form Φ⁻¹ (F_h in the chart then inverts Φ∘C by Newton's method, and
+    lands on M because C(η) does, exactly)."""
+    cert = vc.certificate
+    if not cert.inverse:
+        return None, "Φ⁻¹ by Newton's method on Φ∘C: on the manifold as C(η) is, exactly"
     rng = random.Random(seed)
-    values = sample_parameters(ds.parameters, rng)
-    ev = amb.evaluator(values, FLOAT)
-    space = StateSpace(chart.ambient, cs.manifolds)
-    centre = list(ds.operating_point) if ds.operating_point is not None else None
+    params: dict[sp.Symbol, float | None] = dict(vc.system.parameters)
+    h = problem.h
+    if isinstance(h, sp.Symbol):
+        params[h] = None
+    values = sample_parameters(params, rng)
+    hv = float(h.subs(values)) if isinstance(h, sp.Symbol) else float(h)
+    A = np.array(vc.A.subs(values), dtype=float)
+    B = np.array(vc.B.subs(values), dtype=float)
+    lin = discretize_linear(A, B, hv, problem.map)
+    phi = sp.lambdify(chart.ambient, [p.subs(values) for p in vc.phi], modules="numpy")
+    inv = sp.lambdify(cert.inverse_symbols, [e.subs(values) for e in cert.inverse], modules="numpy")
+    Cf = sp.lambdify(chart.coords, list(chart.forward), modules="numpy")
+    space = StateSpace(chart.ambient, vc.system.manifolds)
+    centre = None
+    if vc.system.operating_point is not None:
+        full = tuple(vc.system.operating_point) + (0.0,) * (chart.N - len(vc.system.operating_point))
+        centre = list(chart.to_chart(full[: chart.N]))
     worst = 0.0
-    for _ in range(4):
-        eta = np.array([float(c) for c in rational_point(rng, centre, chart.dim, 0.1)])
-        u = np.array([float(c) for c in rational_point(rng, None, ds.m, 0.3)])
-        try:
-            x, _ = ev(eta, u)
-        except FlatdiscError:
-            continue
-        d = float(space.defect(np.asarray(x, dtype=float)))
+    for _ in range(DEFECT_POINTS):
+        eta = [float(c) for c in rational_point(rng, centre, chart.dim, 0.1)]
+        v = np.array([float(c) for c in rational_point(rng, None, len(vc.v), 0.3)])
+        with np.errstate(all="ignore"):
+            z = lin.A_h @ np.array(phi(*Cf(*eta)), dtype=float) + lin.B_h @ v
+            d = float(space.defect(np.array(inv(*z), dtype=float)))
         if np.isfinite(d):
             worst = max(worst, d)
-    return worst
-
-
-def _ambient_factory(ds: DiscreteSystem, chart: Chart):
-    """(η, v) ↦ C(f(η, v)) (values only; the Jacobian is not needed by the defect)."""
-    import numpy as np
-
-    def factory(values, backend):
-        ev = ds.evaluator(values, backend)
-        Cf = sp.lambdify(chart.coords, list(chart.forward), modules=backend.modules())
-
-        def evaluate(e, u):
-            en, _ = ev(e, u)
-            return backend.asarray(Cf(*en)), np.zeros((0, 0))
-
-        return evaluate
-
-    return factory
+    return worst, "the certificate's closed-form Φ⁻¹, in ambient coordinates"
 
 
 def _candidate(

@@ -31,10 +31,11 @@ import numpy as np
 import sympy as sp
 
 from ..maps import DiscretizationMap
-from ..model.manifold import Manifold, StateSpace
+from ..model.expressions import as_expr
+from ..model.manifold import Manifold, StateSpace, hat
 from ..scheme.closed_form import ClosedForm, given_closed_form
 from .chart import Chart, exp_step_exprs, state_chart
-from .discrete import DiscreteSystem, Evaluator
+from .discrete import DiscreteSystem, Evaluator, symbolic_evaluator
 from .generic import FLOAT, Backend, rational_point, sample_parameters
 from .schemes import lifted_system
 
@@ -57,7 +58,7 @@ class ManifoldInfo:
     coordinates: str
     chart: str | None
     chart_short: str | None
-    defect: float
+    defect: float | None  # None: not measured (F_h with Newton's Φ⁻¹ in the chart: on M exactly)
     leaves_manifold: bool
     ambient_dim: int
     manifold_dim: int
@@ -87,10 +88,42 @@ def lie_euler_system(
     label: str,
     operating_point: tuple[float, ...] | None = None,
 ) -> DiscreteSystem:
-    """Lie–Euler of q' = X(q, w) in ambient coordinates (:func:`~flatdisc.analysis.chart.exp_step_exprs`)."""
+    """Lie–Euler of q' = X(q, w) in ambient coordinates (:func:`~flatdisc.analysis.chart.exp_step_exprs`).
+
+    The numerics apply the chain rule through the two stages (q, w) ↦ (q, X(q, w)) ↦
+    exp-step(q, X; h), the second differentiated with X as free symbols: differentiating the
+    composed expressions (Rodrigues' formula of RᵀX) costs seconds for one SO(3) block."""
+    states, inputs, field = tuple(states), tuple(inputs), tuple(field)
     exprs = exp_step_exprs(states, manifolds, field, h)
+    n, m = len(states), len(inputs)
+    index = {q: i for i, q in enumerate(states)}
+    blocks = [(b, [index[q] for q in b.states]) for b in manifolds]
+
+    def factory(values: Mapping[sp.Symbol, sp.Expr], backend: Backend) -> Evaluator:
+        X = symbolic_evaluator(states, inputs, field, values, backend)
+        hv = backend.number(as_expr(h).subs(dict(values)))
+        stages = [_block_stages(b, as_expr(h).subs(dict(values)), backend) for b, _ in blocks]
+        lift = backend.asarray(np.hstack([np.eye(n), np.zeros((n, m))]))
+
+        def evaluate(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            Fv, DF = X(x, u)
+            xn = x + hv * Fv
+            J = lift + hv * DF
+            for (_b, idx), stage in zip(blocks, stages, strict=True):
+                xn[idx], J[idx] = stage(x[idx], Fv[idx], lift[idx], DF[idx])
+            return xn, J
+
+        return evaluate
+
     return DiscreteSystem(
-        tuple(states), tuple(inputs), exprs, dict(parameters), name=name, scheme=label, operating_point=operating_point
+        states,
+        inputs,
+        exprs,
+        dict(parameters),
+        name=name,
+        scheme=label,
+        operating_point=operating_point,
+        factory=factory,
     )
 
 
@@ -103,7 +136,7 @@ def pull_back(ds: DiscreteSystem, chart: Chart, *, label: str) -> DiscreteSystem
     N = chart.N
     eta = chart.coords
     exprs = None
-    if ds.map is not None:
+    if ds.map is not None and sum(sp.count_ops(e) for e in ds.map) <= MAX_CHART_MAP_OPS:
         sub = chart.substitution
         inv = [sp.Matrix([e]) for e in chart.inverse]
         comp = tuple(
@@ -148,6 +181,42 @@ def pull_back(ds: DiscreteSystem, chart: Chart, *, label: str) -> DiscreteSystem
     )
 
 
+def _block_stages(block: Manifold, h: sp.Expr, backend: Backend):
+    """(q, X_q, Dq, DX_q) ↦ (q⁺, Dq⁺) for one block of the exponential step, by the chain
+    rule through small stages: on SO(3) (R, X_R) ↦ ω = vee(skew(RᵀX_R)) ↦ E = exp(hω̂)
+    (Rodrigues' formula, a function of 3 variables) and R⁺ = R·E, dR⁺ = dR·E + R·dE; on a
+    sphere the great-circle formula as a function of (q, X_q)."""
+    k = block.ambient_dim
+    q = sp.symbols(f"q1:{k + 1}", real=True)
+    Fq = sp.symbols(f"f1:{k + 1}", real=True)
+    if block.kind != "SO3":
+        step = _jet([*q, *Fq], exp_step_exprs(q, [Manifold(block.kind, q)], Fq, h), backend)
+
+        def sphere(x, F, Dx, DF):
+            val, D = step(np.concatenate([x, F]))
+            return val, D[:, :k] @ Dx + D[:, k:] @ DF
+
+        return sphere
+    R, FR = sp.Matrix(3, 3, list(q)), sp.Matrix(3, 3, list(Fq))
+    Om = R.T * FR
+    omega = _jet([*q, *Fq], [(Om[2, 1] - Om[1, 2]) / 2, (Om[0, 2] - Om[2, 0]) / 2, (Om[1, 0] - Om[0, 1]) / 2], backend)
+    th = sp.symbols("t1:4", real=True)
+    E = exp_step_exprs(q, [Manifold("SO3", q)], list(R * hat(th)), 1)  # R·exp(θ̂), θ = hω
+    expo = _jet(th, [e.subs(dict(zip(q, [1, 0, 0, 0, 1, 0, 0, 0, 1], strict=True))) for e in E], backend)
+
+    def rotation(x, F, Dx, DF):
+        w, Dw = omega(np.concatenate([x, F]))
+        Ev, DE = expo(h_num * w)
+        dE = DE @ (h_num * (Dw[:, :9] @ Dx + Dw[:, 9:] @ DF))  # (9, K)
+        Rm, Em = x.reshape(3, 3), Ev.reshape(3, 3)
+        out = (Rm @ Em).reshape(9)
+        cols = [(Dx[:, c].reshape(3, 3) @ Em + Rm @ dE[:, c].reshape(3, 3)).reshape(9) for c in range(Dx.shape[1])]
+        return out, np.stack(cols, axis=1)
+
+    h_num = backend.number(h)
+    return rotation
+
+
 def _jet(args: Sequence[sp.Symbol], exprs: Sequence[sp.Expr], backend: Backend):
     """a ↦ (g(a), Dg(a)) for k expressions in n arguments (Dg of shape (k, n))."""
     g = sp.Matrix(list(exprs))
@@ -188,7 +257,11 @@ def flat_chart_system(
         zs = dict(zip(cert.inverse_symbols, z, strict=True))
         back = dict(zip(chart.ambient, [e.subs(zs, simultaneous=True) for e in cert.inverse], strict=True))
         sol = tuple(e.subs(back, simultaneous=True) for e in chart.inverse)
-        closed = given_closed_form(sol, phi, chart.coords, z, op) if op is not None else ClosedForm(sol, ())
+        values = {p: val for p, val in vc.system.parameters.items() if val is not None}
+        if op is not None and len(values) == len(vc.system.parameters):
+            # the branch through the operating point, checked with the parameters' values
+            given_closed_form([e.subs(values) for e in sol], [p.subs(values) for p in phi], chart.coords, z, op)
+        closed = ClosedForm(sol, ())
     return lifted_system(
         chart.coords,
         tuple(vc.v),

@@ -39,6 +39,16 @@ class AnalyzeResult:
         return self.report.get("verdict", "flat" if self.report["flat"] else "not flat")
 
     @property
+    def verdicts(self) -> dict[str, str]:
+        """Scheme → "flat", "not flat", "undecided" or "refused": every scheme of a model with
+        manifold states analysed without ``scheme`` (``to_dict()["schemes"]``), else the one."""
+        reps = self.report.get("schemes") or [self.report]
+        return {
+            r.get("scheme_name") or r["scheme"] or "as given": r.get("verdict", "flat" if r["flat"] else "not flat")
+            for r in reps
+        }
+
+    @property
     def dimensions(self) -> list[int]:
         """dim D_k for k = 1, 2, … (flat iff they reach n)."""
         return list(self.report["dimensions"])
@@ -52,10 +62,13 @@ class AnalyzeResult:
 
     def __repr__(self) -> str:
         r = self.report
+        others = ""
+        if r.get("schemes"):
+            others = "; " + ", ".join(f"{k}: {v}" for k, v in self.verdicts.items())
         return head(
             "AnalyzeResult",
             r["name"],
-            f"verdict: {self.verdict} ({r['scheme'] or 'the discrete system as given'})",
+            f"verdict: {self.verdict} ({r['scheme'] or 'the discrete system as given'}){others}",
             f"dim D_k: {r['dimensions']} (n = {r['test']['n']}); "
             + (
                 "static feedback linearizable"
