@@ -60,8 +60,7 @@ class ContinuousSystem:
             bad = [str(q) for q in b.states if q not in self.states or q in seen]
             if bad:
                 raise ConfigError(
-                    f"{self.name}: {b.kind} block: {', '.join(bad)} "
-                    "not a state, or already in another manifold block"
+                    f"{self.name}: {b.kind} block: {', '.join(bad)} not a state, or already in another manifold block"
                 )
             seen.update(b.states)
 
