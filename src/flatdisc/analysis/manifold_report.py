@@ -92,14 +92,16 @@ def refusal_text(where: str, ambient: int, chart: int) -> str:
     """The refusal of a manifold model beyond MAX_ANALYZE_STATES: both sizes, the limit,
     and what to do."""
     return (
-        f"{where}: the difference-flatness test is limited to {MAX_ANALYZE_STATES} states "
-        f"(io/limits.py MAX_ANALYZE_STATES; the fibres of the k-fold map cost exponentially in n); this model's "
-        f"maps have {chart} states in a local chart of the state manifold (flat scheme, Lie–Euler) and {ambient} "
-        f"ambient states (explicit Euler, RK4, which leave the manifold): no scheme of it can be tested. "
-        f"What to do: analyse a submodel with at most {MAX_ANALYZE_STATES} states on the manifold (e.g. the "
-        "attitude kinematics R' = Rω̂ with ω as input, or a planar reduction), or a `[discrete_system]` of the "
-        "map in coordinates you choose; `flatdisc check` still verifies the certificate on the manifold "
-        "(which makes the flat scheme F_h flat by construction: conjugate to z⁺ = A_h z + B_h v)"
+        f"{where}: the difference-flatness test is limited to {MAX_ANALYZE_STATES} states (MAX_ANALYZE_STATES in "
+        "flatdisc/io/limits.py: the test's map evaluations double with each step k of D_1, D_2, …, and a system "
+        f"of n states may need n + 1 steps); this model's maps have {chart} states in a local chart of the "
+        f"state manifold (flat scheme, Lie–Euler) and {ambient} ambient states (explicit Euler, RK4, which leave "
+        "the manifold), so none is tested. What to do: analyse a reduced model with at most "
+        f"{MAX_ANALYZE_STATES} states on the manifold (e.g. the attitude kinematics R' = Rω̂ with ω as input), "
+        "or write the map as a [discrete_system]; or, from Python, run the test without the limit "
+        "(flatdisc.analysis.manifold_report.discretize_manifold(problem, scheme, limit=False), then "
+        "flatdisc.analysis.forward_flatness: no time bound). `flatdisc check` verifies the certificate on the "
+        "manifold, which makes F_h flat by construction (conjugate to z⁺ = A_h z + B_h v)"
     )
 
 
@@ -132,8 +134,13 @@ def discretize_manifold(
     system: str | None = None,
     vc: VerifiedCertificate | None = None,
     seed: int = 0,
+    limit: bool = True,
 ) -> tuple[DiscreteSystem, ManifoldInfo]:
-    """The map the test takes for ``scheme`` of a manifold model, and how it was obtained."""
+    """The map the test takes for ``scheme`` of a manifold model, and how it was obtained:
+    in the local chart for flat and lie-euler, in ambient coordinates for euler and rk4.
+    ``limit``: refuse a map with more than MAX_ANALYZE_STATES states (before it is built)."""
+    if scheme not in MANIFOLD_SCHEMES:
+        raise ConfigError(f"unknown scheme {scheme!r} (use {', '.join(MANIFOLD_SCHEMES)})")
     cs = problem.system
     which = system or "extended"
     if scheme == "flat" and which == "original":
@@ -156,6 +163,13 @@ def discretize_manifold(
             point = tuple(cs.operating_point) + (0.0,) * (len(states) - len(cs.operating_point))
     chart = chart_of(states, cs.manifolds, point)
     N, d = chart.N, chart.dim
+    if limit:
+        if scheme in KEEPING:
+            require_analyze_states(d, f"{problem.source}: {scheme} in the local chart ({d} states)")
+        else:
+            require_analyze_states(
+                N, f"{problem.source}: {scheme} leaves the manifold and is analysed in ambient coordinates ({N} states)"
+            )
     label_sys = f" of the {which} system" if scheme != "flat" else ""
     if scheme == "flat":
         ambient = None
@@ -188,7 +202,6 @@ def discretize_manifold(
     shown = "not measured" if defect is None else f"{defect:.1e}"
     if scheme in KEEPING:
         if ambient is not None:
-            require_analyze_states(d, f"{problem.source}: {label} in the chart ({d} states)")
             ds = pull_back(ambient, chart, label=f"{label}, in the local chart")
         else:
             ds = DiscreteSystem(
@@ -212,9 +225,6 @@ def discretize_manifold(
             note += f" (the defect {shown} is above rounding: the chart map is C⁻¹ of points off M)"
         info = ManifoldInfo("chart", chart.name, chart.short_name, defect, leaves, N, d, note)
     else:
-        require_analyze_states(
-            N, f"{problem.source}: {label} leaves the manifold and is analysed in ambient coordinates ({N} states)"
-        )
         ds = ambient
         left = (
             f"leaves the manifold (one-step defect up to {defect:.1e} at random chart points, inputs |v| ≤ 0.3)"
