@@ -49,10 +49,11 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time these names load on
         UnstableGainError,
     )
     from .maps import Alpha, Custom, DiscretizationMap, Exact
+    from .model.manifold import Manifold, StateSpace
     from .model.system import Certificate, ContinuousSystem, symbols
     from .planning import Bound, Plan, PlanSpec
     from .scheme.base import Scheme
-    from .scheme.baselines import EulerScheme, RK4Scheme
+    from .scheme.baselines import EulerScheme, LieEulerScheme, RK4Scheme
     from .scheme.coordinates import Coordinates
     from .scheme.lifted import DiscreteModel, LiftedScheme, discretize
     from .scheme.linear_scheme import LinearScheme, discretize_linear
@@ -105,9 +106,11 @@ _LAZY: dict[str, str] = {
     "load": ".config",
     **dict.fromkeys(("Alpha", "Custom", "DiscretizationMap", "Exact"), ".maps"),
     **dict.fromkeys(("Certificate", "ContinuousSystem", "symbols"), ".model.system"),
+    **dict.fromkeys(("Manifold", "StateSpace"), ".model.manifold"),
     **dict.fromkeys(("Bound", "Plan", "PlanSpec"), ".planning"),
     "Scheme": ".scheme.base",
     "EulerScheme": ".scheme.baselines",
+    "LieEulerScheme": ".scheme.baselines",
     "RK4Scheme": ".scheme.baselines",
     "Coordinates": ".scheme.coordinates",
     **dict.fromkeys(("DiscreteModel", "LiftedScheme", "discretize"), ".scheme.lifted"),
@@ -187,8 +190,10 @@ __all__ = [
     "FlatnessError",
     "InputError",
     "InverseError",
+    "LieEulerScheme",
     "LiftedScheme",
     "LinearScheme",
+    "Manifold",
     "MapError",
     "OutputError",
     "Plan",
@@ -201,6 +206,7 @@ __all__ = [
     "RefusalError",
     "RunResult",
     "Scheme",
+    "StateSpace",
     "SweepResult",
     "TrackingError",
     "UnstableGainError",
