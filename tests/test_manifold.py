@@ -317,3 +317,17 @@ def test_planning_and_derivation_say_they_do_not_support_manifolds_yet(quad, tmp
     assert lin
     with pytest.raises(ConfigError, match=r"cannot be derived from flat outputs for states on a manifold"):
         from_dict(data, source=source)
+
+
+def test_the_readme_manifold_example_is_a_passing_doctest(monkeypatch):
+    import doctest
+
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("## States on manifolds") : readme.index("\n## Python")]
+    match = re.search(r"```python\n(.*?)```", section, re.S)
+    test = doctest.DocTestParser().get_doctest(match.group(1), {}, "README.md[manifold]", str(ROOT / "README.md"), 0)
+    assert len(test.examples) >= 10
+    monkeypatch.chdir(ROOT)
+    runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE)
+    runner.run(test)
+    assert runner.failures == 0 and runner.tries == len(test.examples)
