@@ -156,6 +156,7 @@ def sweep(
     progress: bool = True,
     chunk_size: int = DEFAULT_CHUNK,
     uncertainty: Mapping[str, Any] | UncertaintySpec | bool | None = True,
+    scheduler: Any = None,
 ) -> SweepResult:
     """Run the closed loop of ``config`` (a path, a :class:`Problem`, None: the bundled
     seed example) from many initial states: ``samples`` points drawn uniformly from the box
@@ -171,7 +172,15 @@ def sweep(
     ``[uncertainty]``, or a parsed :class:`~flatdisc.config.uncertainty.UncertaintySpec`):
     the plant of sample i gets parameters, initial state, compensator, input delay and input
     noise drawn as a function of (seed, i) alone, the controller keeps the nominal model.
-    ``seed`` None: the table's ``seed``, else 0."""
+    ``seed`` None: the table's ``seed``, else 0.
+
+    ``scheduler`` (None: in this process) runs the chunks of samples as tasks on a Dask
+    cluster (:mod:`flatdisc.studies.distributed`; ``pip install 'flatdisc[dask]'``): a
+    scheduler address such as ``"tcp://10.0.0.5:8786"``, ``"local:N"`` (a LocalCluster of
+    N worker processes on 127.0.0.1, closed afterwards) or a ``distributed.Client``. Each
+    sample's results, and so sweep.csv and the statistics, are those of the in-process
+    sweep with the same seed, whatever the number of workers; sweep.csv is streamed to a
+    temporary file in sample order as the chunks come back."""
     if (samples is None) == (initial_states is None):
         raise ConfigError("give exactly one of samples or initial_states")
     if samples is not None and not (isinstance(samples, (int, np.integer)) and 1 <= samples <= MAX_SAMPLES):
@@ -182,6 +191,11 @@ def sweep(
         raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
         raise ConfigError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    simulate = None
+    if scheduler is not None:
+        from ..studies.distributed import runner
+
+        simulate = runner(scheduler)  # refused here (no Dask, a bad argument) before any work
     problem = as_problem(config, default_seed=True)
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
         raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
@@ -229,5 +243,6 @@ def sweep(
         progress=progress,
         chunk_size=int(chunk_size),
         uncertainty=uncertainty,
+        simulate=simulate,
     )
     return SweepResult(study)

@@ -1,6 +1,6 @@
 """`flatdisc sweep [CONFIG] (--initial-states FILE | --samples N) [--seed S] [--radius R]
 [--integrator rk4|solve_ivp] [--substeps K] [--check M] [--chunk-size C] [--out DIR] [--json] [--allow-unstable]
-[--no-uncertainty]`; a config's [uncertainty] table makes the plant differ from the model per sample."""
+[--no-uncertainty] [--scheduler ADDRESS|local:N]`; a config's [uncertainty] table makes the plant differ from the model per sample."""
 
 from __future__ import annotations
 
@@ -96,6 +96,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="ignore the config's [uncertainty] table: the plant is the nominal model",
     )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the chunks of samples on a Dask cluster: a scheduler address (tcp://host:8786) or local:N "
+        "(a local cluster of N worker processes); the same results as in process. Needs pip install 'flatdisc[dask]'",
+    )
     p.set_defaults(func=run)
 
 
@@ -104,7 +111,11 @@ def run(args: argparse.Namespace) -> int:
     chunk = getattr(args, "chunk_size", DEFAULT_CHUNK)  # a Namespace built without the flag: the default
     uncertain = not getattr(args, "no_uncertainty", False)
     result = api.sweep(
-        config, **{flag: getattr(args, flag) for flag in STUDY_FLAGS}, chunk_size=chunk, uncertainty=uncertain
+        config,
+        **{flag: getattr(args, flag) for flag in STUDY_FLAGS},
+        chunk_size=chunk,
+        uncertainty=uncertain,
+        scheduler=getattr(args, "scheduler", None),
     )
     with StderrProgress("sweep") as say:  # a long result takes seconds to write (its figure, its CSV)
         say("writing sweep.csv, sweep.json and sweep.png")

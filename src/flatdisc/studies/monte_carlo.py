@@ -20,7 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -77,6 +77,36 @@ class Study:
     timings: dict[str, float] = field(default_factory=dict)
     uncertainty: UncertaintySpec | None = None
     seed: int = 0
+    #: an open text file holding the rows of sweep.csv (without its header), in sample
+    #: order, as a distributed sweep streamed them (:mod:`.distributed`); None: the rows
+    #: are formatted from ``result``
+    table_file: Any = None
+
+
+@dataclass
+class SweepJob:
+    """What a sweep's simulation gets once :func:`run_study` has prepared it (for a runner
+    other than the in-process :func:`~flatdisc.simulation.sweep.sweep`, see
+    :mod:`.distributed`): the initial states ``x0`` (N, n) and ``y0`` (N, r), the drawn
+    plant parameters (N, q) or None, the samples whose signals are kept (``checked``), the
+    resolved uncertainty table and seed, the chunk size and the progress callback (steps
+    done of steps × chunks)."""
+
+    problem: Problem
+    x0: np.ndarray
+    y0: np.ndarray
+    drawn: np.ndarray | None
+    checked: list[int]
+    spec: UncertaintySpec | None
+    seed: int
+    steps: int
+    integrator: str
+    substeps: int
+    allow_unstable: bool
+    chunk_size: int
+    progress: Callable[[int], None] | None
+    #: set by a runner that streamed the rows of sweep.csv to a file (:attr:`Study.table_file`)
+    table_file: Any = None
 
 
 def _on_manifold(system, x0: np.ndarray, *, box: bool) -> np.ndarray:
@@ -260,6 +290,7 @@ def run_study(
     source: dict[str, Any] | None = None,
     chunk_size: int = DEFAULT_CHUNK,
     uncertainty: UncertaintySpec | None | bool = True,
+    simulate: Callable[[SweepJob], SweepResult] | None = None,
 ) -> Study:
     """Prepare the experiment of ``problem`` and run its closed loop from many initial
     states: ``initial`` (N, n) or (N, n + r), or ``samples`` points of the box
@@ -272,7 +303,12 @@ def run_study(
     none; or an :class:`UncertaintySpec`) makes the plant differ from the model: sample i's
     parameters, initial state, compensator and input noise are drawn from
     ``SeedSequence(seed, spawn_key=(i, ·))`` (:mod:`flatdisc.config.uncertainty`), so they
-    depend on (seed, i) alone; ``seed`` None is the table's seed, else 0."""
+    depend on (seed, i) alone; ``seed`` None is the table's seed, else 0.
+
+    ``simulate`` (None: in process) runs the closed loops of the prepared
+    :class:`SweepJob` instead of :func:`~flatdisc.simulation.sweep.sweep` (a Dask cluster:
+    :func:`flatdisc.studies.distributed.runner`); it must return the same per-sample
+    :class:`SweepResult`, with the signals of ``job.checked``."""
 
     timings: dict[str, float] = {}
     drawn = None
@@ -345,21 +381,20 @@ def run_study(
     bind = bind_exact = None
     if spec is not None:
         bind, bind_exact = _binders(problem, spec, drawn, seed, steps, integrator, substeps, plant_opts, checked)
+    table_file = None
     try:
-        plant = None if bind is not None else plant_for(problem.system, integrator, substeps=substeps, **plant_opts)
-        result = sweep(
-            model,
-            plant,
-            controller,
-            x0,
-            y0,
-            reset_every=sim.reset_every,
-            record=checked,
-            progress=bar,
-            chunk_size=chunk_size,
-            bind=bind,
-            parameters=drawn,
-        )
+        if simulate is not None:
+            job = SweepJob(
+                problem, x0, y0, drawn, checked, spec, seed, steps, integrator, int(substeps), allow_unstable,
+                int(chunk_size), bar,
+            )  # fmt: skip
+            result = simulate(job)
+            table_file = job.table_file
+        else:
+            result = _in_process(
+                problem, model, controller, x0, y0, checked, bar, chunk_size, bind, drawn, integrator, substeps,
+                plant_opts,
+            )  # fmt: skip
     finally:
         if bar is not None:
             bar.close()
@@ -382,7 +417,27 @@ def run_study(
         timings["accuracy_check"] = time.perf_counter() - t2
     scheme = {**problem.map.params(), "inverse": model.inverse.method, "h": model.h}
     flat = [shown_text(e, problem.system.parameters) for e in vc.flat_outputs]  # numeric parameters by value
-    return Study(problem, result, source, scheme, accuracy, flat, timings, spec, seed)
+    return Study(problem, result, source, scheme, accuracy, flat, timings, spec, seed, table_file)
+
+
+def _in_process(
+    problem, model, controller, x0, y0, checked, bar, chunk_size, bind, drawn, integrator, substeps, plant_opts
+) -> SweepResult:
+    """The sweep's closed loops in this process (:func:`~flatdisc.simulation.sweep.sweep`)."""
+    plant = None if bind is not None else plant_for(problem.system, integrator, substeps=substeps, **plant_opts)
+    return sweep(
+        model,
+        plant,
+        controller,
+        x0,
+        y0,
+        reset_every=problem.simulation.reset_every,
+        record=checked,
+        progress=bar,
+        chunk_size=chunk_size,
+        bind=bind,
+        parameters=drawn,
+    )
 
 
 def _binders(
@@ -638,37 +693,32 @@ def study_table(study: Study) -> str:
     return "".join(study_table_pieces(study))
 
 
-def study_table_pieces(study: Study, rows: int = CSV_ROWS_PER_PIECE) -> Iterator[str]:
+def study_table_pieces(
+    study: Study, rows: int = CSV_ROWS_PER_PIECE, *, start: int = 0, header: bool = True
+) -> Iterator[str]:
     """``sweep.csv`` as pieces of text: the header, then ``rows`` samples at a time (each
     float as its shortest round-trip ``repr``, an absent value empty), so the file can be
-    streamed without being whole in memory."""
-    p, r = study.problem, study.result
-    xs = [str(s) for s in p.system.states]
-    ys = [str(s) for s in p.certificate.compensator_states]
-    m = r.tracking_error_final.shape[1]
-    names = study.uncertainty.parameter_names if study.uncertainty is not None else ()
-    header = (
-        ["index", "status", "steps_completed", "exit_step", "exit_time", "reason"]
-        + [f"{x}_0" for x in xs]
-        + [f"{y}_0" for y in ys]
-        + [f"tracking_error_final_{j + 1}" for j in range(m)]
-        + ["tracking_error_final_max", "relative_error_max", "flatness_residual_max", "chart_exit"]
-        + ["verdict"]
-        + [f"tracking_error_max_{j + 1}" for j in range(m)]
-        + ["tracking_error_max_max"]
-        + [f"param_{name}" for name in names]
-    )
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(header)
-    yield buf.getvalue()
+    streamed without being whole in memory. Each row is formatted from its own sample
+    alone, so the rows of a chunk of samples (``study.result`` holding samples
+    ``start``, ``start`` + 1, …; ``header`` False) are the lines of the whole table. A study
+    with a ``table_file`` (the rows a distributed sweep streamed) yields the header, then
+    that file's text."""
+    if study.table_file is not None and start == 0:
+        yield from _header_piece(study) if header else ()
+        study.table_file.seek(0)
+        while piece := study.table_file.read(1 << 20):
+            yield piece
+        return
+    r = study.result
+    if header:
+        yield from _header_piece(study)
     labels = {int(c): c.label for c in ChartExit if c is not ChartExit.OK}
-    for start in range(0, r.count, rows):
-        sl = slice(start, min(start + rows, r.count))
+    for first in range(0, r.count, rows):
+        sl = slice(first, min(first + rows, r.count))
         exit_step = r.exit_step[sl].tolist()
         te = r.tracking_error_final[sl]
         columns = [
-            range(sl.start, sl.stop),
+            range(start + sl.start, start + sl.stop),
             r.status[sl],
             r.steps_completed[sl].tolist(),
             ["" if e < 0 else e for e in exit_step],
@@ -689,6 +739,29 @@ def study_table_pieces(study: Study, rows: int = CSV_ROWS_PER_PIECE) -> Iterator
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerows(zip(*columns, strict=True))
         yield buf.getvalue()
+
+
+def _header_piece(study: Study) -> Iterator[str]:
+    """The header line of ``sweep.csv``."""
+    p, r = study.problem, study.result
+    xs = [str(s) for s in p.system.states]
+    ys = [str(s) for s in p.certificate.compensator_states]
+    m = r.tracking_error_final.shape[1]
+    names = study.uncertainty.parameter_names if study.uncertainty is not None else ()
+    header = (
+        ["index", "status", "steps_completed", "exit_step", "exit_time", "reason"]
+        + [f"{x}_0" for x in xs]
+        + [f"{y}_0" for y in ys]
+        + [f"tracking_error_final_{j + 1}" for j in range(m)]
+        + ["tracking_error_final_max", "relative_error_max", "flatness_residual_max", "chart_exit"]
+        + ["verdict"]
+        + [f"tracking_error_max_{j + 1}" for j in range(m)]
+        + ["tracking_error_max_max"]
+        + [f"param_{name}" for name in names]
+    )
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(header)
+    yield buf.getvalue()
 
 
 def write_study(study: Study, out_dir: Path) -> dict[str, Any]:
