@@ -12,6 +12,10 @@
   (static feedback linearizable case), with γ and the input map where SymPy solves for them.
 - :func:`analyze_file`, :func:`analyze_problem`, :func:`analyze_discrete`: the report of
   ``flatdisc analyze``.
+- States on a manifold (:mod:`.chart`, :mod:`.manifold_schemes`, :mod:`.manifold_report`):
+  the flat scheme and Lie–Euler in a rational local chart centred at the operating point
+  (Cayley R = R₀·cay(η) on SO(3), stereographic on the spheres), η⁺ = C⁻¹(S(C(η), v));
+  explicit Euler and RK4, which leave the manifold, in ambient coordinates.
 """
 
 from .construction import ConstructedFlatOutput, construct_flat_output
