@@ -101,16 +101,13 @@ def connect(scheduler: Any) -> Iterator[Any]:
     ``"local:N"`` (closed afterwards), or a connection to the scheduler at that address
     (closed afterwards); an :class:`InputError` where it cannot be reached."""
     check_scheduler(scheduler)
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if isinstance(scheduler, Client):
         yield scheduler
         return
     if scheduler.startswith("local:"):
-        n = _local_workers(scheduler)
-        cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-        )
+        cluster = local_cluster(_local_workers(scheduler))
         try:
             with Client(cluster) as client:
                 yield client
@@ -125,6 +122,25 @@ def connect(scheduler: Any) -> Iterator[Any]:
         yield client
     finally:
         client.close()
+
+
+def local_cluster(workers: int) -> Any:
+    """A ``distributed.LocalCluster`` of ``workers`` processes of one thread each on
+    127.0.0.1, without the dashboard, whose workers keep glibc's own heap trimming: Dask
+    sets ``MALLOC_TRIM_THRESHOLD_=65536`` in its workers by default, which turns every
+    large temporary array of the batched loop into an mmap/munmap pair and halved the
+    sweep's throughput per worker here (measured: 8,192 samples of the seed example 1.1 s
+    per chunk without it, 2.3 s with it, in one process). Give a cluster of your own the
+    same setting (unset ``distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_``)."""
+    import dask
+    from distributed import LocalCluster
+
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}) or {})
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        return LocalCluster(
+            n_workers=int(workers), threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        )
 
 
 @dataclasses.dataclass
