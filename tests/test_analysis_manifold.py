@@ -274,3 +274,22 @@ def test_lie_euler_on_so3_verdicts():
         assert one_step_defect(amb, chart, [block]) < 1e-14
         test = forward_flatness(pull_back(amb, chart, label="lie-euler, in the chart"), seed=0)
         assert test.flat is flat and test.dimensions == dims and test.clear_cut
+
+
+def test_a_scheme_beyond_the_limit_is_refused_the_others_run(monkeypatch):
+    """Without --scheme each scheme meets the limit on its own map: with a limit of 4 states,
+    the chart maps (4 states) run and the ambient ones (5) are listed as refused."""
+    from flatdisc.analysis import manifold_report
+    from flatdisc.analysis.report import format_report
+
+    def at_most_4(n, where):
+        if n > 4:
+            raise ConfigError(f"{where}: {n} states exceed the limit of 4")
+
+    monkeypatch.setattr(manifold_report, "require_analyze_states", at_most_4)
+    rep = analyze_manifold_problem(load(bundled_example("unicycle_s1")))
+    verdicts = {r["scheme_name"]: r["verdict"] for r in rep["schemes"]}
+    assert verdicts == {"flat": "flat", "lie-euler": "flat", "euler": "refused", "rk4": "refused"}
+    assert "exceed the limit of 4" in rep["schemes"][2]["refused"]
+    text = format_report(rep)
+    assert "euler      refused" in text and "lie-euler  flat" in text
