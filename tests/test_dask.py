@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import flatdisc as fd
@@ -62,6 +63,15 @@ def test_dask_gives_the_in_process_results(client, config, samples, chunk):
     # the chunking of the distributed sweep does not change a sample either
     c = fd.sweep(config, samples=samples, chunk_size=chunk * 2 + 1, progress=False, scheduler=client)
     _same(a, c)
+
+
+def test_given_initial_states_travel_with_their_chunks(client):
+    rng = np.random.default_rng(7)
+    x = np.array([1.0, 0.0]) + 0.5 * rng.uniform(-1.0, 1.0, size=(701, 2))
+    a = fd.sweep(GAIN, initial_states=x, uncertainty=False, chunk_size=100, progress=False)
+    b = fd.sweep(GAIN, initial_states=x, uncertainty=False, chunk_size=100, progress=False, scheduler=client)
+    _same(a, b)
+    np.testing.assert_array_equal(b.x0, x)
 
 
 def test_the_model_is_built_once_per_worker(client):
