@@ -331,3 +331,14 @@ def test_the_readme_manifold_example_is_a_passing_doctest(monkeypatch):
     runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE)
     runner.run(test)
     assert runner.failures == 0 and runner.tries == len(test.examples)
+
+
+@pytest.mark.slow
+def test_so3_kinematics_chart_boundary_is_the_rotations_by_pi():
+    """R' = R ω̂ with the Cayley coordinates s = vee(R − Rᵀ)/(1 + tr R) as flat output: the
+    chart is SO(3) without the rotations by π, 1 + tr R = 0; the bordered/tangent Jacobian's
+    other factors vanish only there on SO(3) (decided on the quaternion covering)."""
+    problem = load(ROOT / "tests" / "data" / "so3_kinematics.toml")
+    vc = verify(problem.system, problem.certificate)
+    R11, R22, R33 = sp.symbols("R11 R22 R33", real=True)
+    assert len(vc.chart_boundary) == 1 and sp.expand(vc.chart_boundary[0] - (R11 + R22 + R33 + 1)) == 0

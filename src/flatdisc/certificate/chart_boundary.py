@@ -67,28 +67,66 @@ def _simplified(e: sp.Expr) -> sp.Expr:
         return e
 
 
-BORDERED_MAX = 10  # ambient states + compensator states up to which det [DΦ; Dc] is computed
+BORDERED_MAX = 8  # size of the tangent-space Jacobian up to which its determinant is computed
+
+
+def tangent_jacobian(system: ContinuousSystem, xi: tuple[sp.Symbol, ...], D: sp.Matrix) -> sp.Matrix:
+    """A square polynomial test of DΦ on the tangent space of M: DΦ·T with T the
+    polynomial tangent frame of the SO(3) blocks (vec(R·Êᵢ)) and of the S¹ blocks
+    ((−s, c)), and for S², S³ blocks (no polynomial frame) the bordered rows qᵀ; regular
+    exactly where DΦ restricted to T_ξM is."""
+    index = {q: i for i, q in enumerate(xi)}
+    cols: list[list[sp.Expr]] = []
+    rows: list[sp.Expr] = []
+    replaced: set[int] = set()
+    for b in system.manifolds:
+        idx = [index[q] for q in b.states]
+        if b.kind == "SO3":
+            R = b.matrix()
+            for k in range(3):
+                E = [[0, 0, 0], [0, 0, 0], [0, 0, 0]]
+                E[(k + 1) % 3][(k + 2) % 3], E[(k + 2) % 3][(k + 1) % 3] = -1, 1  # Ê_k
+                RE = R * sp.Matrix(E)
+                col = [sp.Integer(0)] * len(xi)
+                for i in range(3):
+                    for j in range(3):
+                        col[idx[3 * i + j]] = RE[i, j]
+                cols.append(col)
+            replaced.update(idx)
+        elif b.kind == "S1":
+            c, s_ = b.states
+            col = [sp.Integer(0)] * len(xi)
+            col[idx[0]], col[idx[1]] = -s_, c
+            cols.append(col)
+            replaced.update(idx)
+        else:
+            rows.append(sp.Matrix([b.constraints()[0]]).jacobian(xi))
+    for i in range(len(xi)):
+        if i not in replaced:
+            col = [sp.Integer(0)] * len(xi)
+            col[i] = sp.Integer(1)
+            cols.append(col)
+    T = sp.Matrix(cols).T
+    M = D
+    for r in rows:
+        M = M.col_join(r)
+    return M * T
 
 
 def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr, ...]) -> tuple[sp.Expr, ...]:
     """Factors of det DΦ (numerator and denominator) and of the denominators of ψ, g, F
     that depend on ξ, each up to sign, without duplicates; det DΦ is factored as a
     polynomial in sin θ, cos θ without the factors that are constant modulo
-    sin² θ + cos² θ = 1, and a source that cannot be factored is reported unfactored."""
+    sin² θ + cos² θ = 1, and a source that cannot be factored is reported unfactored.
+    On a manifold, det DΦ is that of :func:`tangent_jacobian` (computed up to
+    :data:`BORDERED_MAX` rows), and the denominators of Φ count too."""
     xi = (*system.states, *cert.compensator_states)
     D = sp.Matrix(cert.coordinates).jacobian(xi)
     extra: tuple[sp.Expr, ...] = ()
     sources: list[sp.Expr] = []
     if system.manifolds:
-        # DΦ on the tangent space of M is regular exactly where the bordered Jacobian
-        # [DΦ; Dc] (c the constraints) is: its determinant is an ambient polynomial test,
-        # computed for small systems; Φ's own denominators are chart conditions too
         extra = cert.coordinates
-        if len(xi) <= BORDERED_MAX:
-            cons = [c for b in system.manifolds for c in b.constraints()]
-            D = D.col_join(sp.Matrix(cons).jacobian(xi))
-        else:
-            D = None
+        D = tangent_jacobian(system, xi, D) if len(cert.coordinates) <= BORDERED_MAX else None
     if D is not None:
         det = D.det(method="berkowitz")
         det_sources = _circle_sources(det)
@@ -113,7 +151,72 @@ def chart_boundary(system: ContinuousSystem, cert: Certificate, F: tuple[sp.Expr
                 fac = -fac
             if not any(_same_factor(fac, g) for g in found):
                 found.append(fac)
-    return tuple(found)
+    return _on_manifold_only(system, found) if system.manifolds else tuple(found)
+
+
+def _covering(system: ContinuousSystem) -> tuple[dict[sp.Symbol, sp.Expr], set[sp.Expr]] | None:
+    """A rational map onto all of each manifold block (SO(3): R(q)/|q|² of a quaternion
+    q ≠ 0, which reaches every rotation; S¹: ((a² − b²), 2ab)/(a² + b²); S²: the Hopf map
+    of a quaternion), and the norms |q|² (never 0) — or None where a block has no such
+    map here (S³)."""
+    subs: dict[sp.Symbol, sp.Expr] = {}
+    norms: set[sp.Expr] = set()
+    for k, b in enumerate(system.manifolds):
+        if b.kind == "S3":
+            return None
+        if b.kind == "S1":
+            a, c = sp.symbols(f"_a{k} _b{k}", real=True)
+            n = a**2 + c**2
+            values = [(a**2 - c**2) / n, 2 * a * c / n]
+        else:
+            w, x, y, z = sp.symbols(f"_w{k} _x{k} _y{k} _z{k}", real=True)
+            n = w**2 + x**2 + y**2 + z**2
+            R = [
+                [w**2 + x**2 - y**2 - z**2, 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), w**2 - x**2 + y**2 - z**2, 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), w**2 - x**2 - y**2 + z**2],
+            ]
+            values = [R[i][j] / n for i in range(3) for j in range(3)] if b.kind == "SO3" else [r[2] / n for r in R]
+        norms.add(sp.expand(n))
+        subs.update(zip(b.states, values, strict=True))
+    return subs, norms
+
+
+def _zero_set_key(fac: sp.Expr, subs: dict[sp.Symbol, sp.Expr], norms: set[sp.Expr]) -> frozenset[sp.Expr] | None:
+    """The irreducible factors (up to sign) of the numerator of fac on the covering map,
+    without the norms: where fac vanishes on the manifold (None if it cannot be factored)."""
+    try:
+        num = sp.numer(sp.cancel(sp.together(fac.xreplace(subs))))
+        out = set()
+        for f in _factors(sp.expand(num)):
+            f = sp.expand(f)
+            if f.is_number or f in norms or sp.expand(-f) in norms:
+                continue
+            out.add(-f if f.could_extract_minus_sign() else f)
+        return frozenset(out)
+    except (sp.PolynomialError, TypeError, ValueError, NotImplementedError):
+        return None
+
+
+def _on_manifold_only(system: ContinuousSystem, found: list[sp.Expr]) -> tuple[sp.Expr, ...]:
+    """The factors as conditions on the manifold: one that never vanishes there is left
+    out, and so is one whose zero set on the manifold is covered by simpler factors
+    (decided on a rational map onto the whole manifold, :func:`_covering`)."""
+    cover = _covering(system)
+    if cover is None:
+        return tuple(found)
+    subs, norms = cover
+    kept: list[tuple[sp.Expr, frozenset | None]] = []
+    for fac in sorted(found, key=sp.count_ops):
+        key = _zero_set_key(fac, subs, norms)
+        if key is not None:
+            if not key:
+                continue  # never zero on the manifold
+            if key <= frozenset().union(*(k for _, k in kept if k is not None)):
+                continue  # vanishes only where a simpler factor does
+        kept.append((fac, key))
+    order = {id(f): i for i, f in enumerate(found)}
+    return tuple(f for f, _ in sorted(kept, key=lambda fk: order[id(fk[0])]))
 
 
 def _same_factor(f: sp.Expr, g: sp.Expr) -> bool:
