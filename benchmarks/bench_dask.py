@@ -4,8 +4,9 @@ LocalCluster(2), same seed, identical results asserted.
     python benchmarks/bench_dask.py [--samples N] [--chunk-size C]
 
 The paper's example (the bundled seed config, its defaults: RK4 with 4 substeps, the first
-2 samples checked against solve_ivp), N samples (default 10⁵, the sweep's limit
-``MAX_SAMPLES``; 10⁶ samples would be ten sweeps), seed 0, measured in this run:
+2 samples checked against solve_ivp), N samples (default 10⁶, the limit of a sweep on a
+cluster, ``MAX_DISTRIBUTED_SAMPLES``; in process a sweep stops at ``MAX_SAMPLES`` = 10⁵, which
+this benchmark lifts for its baseline only), seed 0, measured in this run:
 
 - in process: ``fd.sweep(...)`` then ``write`` (sweep.csv formatted on the client);
 - LocalCluster(W), W = 1 and 2 worker processes of one thread each on 127.0.0.1
@@ -34,7 +35,7 @@ from pathlib import Path
 
 import flatdisc as fd
 from flatdisc.examples_path import bundled_example
-from flatdisc.io.limits import MAX_SAMPLES
+from flatdisc.io.limits import MAX_DISTRIBUTED_SAMPLES
 from flatdisc.studies.distributed import local_cluster
 
 
@@ -61,13 +62,23 @@ def main() -> None:
     from flatdisc.simulation.sweep import DEFAULT_CHUNK
 
     ap = argparse.ArgumentParser()
-    ap.add_argument("--samples", type=int, default=MAX_SAMPLES)
+    ap.add_argument("--samples", type=int, default=MAX_DISTRIBUTED_SAMPLES)
     ap.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK)
     args = ap.parse_args()
     n, chunk = args.samples, args.chunk_size
     rows = []
     say(f"in process, {n:,} samples")
-    base = run(n, chunk)
+    import flatdisc.api._sweep as api_sweep
+    import flatdisc.studies.monte_carlo as mc
+
+    saved = (api_sweep.MAX_SAMPLES, mc.MAX_SAMPLES, mc.MAX_SAMPLE_STEPS, mc.MAX_RK4_SUBSTEPS)
+    # the in-process baseline at the cluster's size: the limits lifted for this measurement only
+    api_sweep.MAX_SAMPLES = mc.MAX_SAMPLES = max(n, mc.MAX_SAMPLES)
+    mc.MAX_SAMPLE_STEPS, mc.MAX_RK4_SUBSTEPS = saved[2] * 10, saved[3] * 10
+    try:
+        base = run(n, chunk)
+    finally:
+        api_sweep.MAX_SAMPLES, mc.MAX_SAMPLES, mc.MAX_SAMPLE_STEPS, mc.MAX_RK4_SUBSTEPS = saved
     rows.append(("in process", *base[:2]))
     for workers in (1, 2):
         t0 = time.perf_counter()

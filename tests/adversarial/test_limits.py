@@ -77,9 +77,26 @@ CASES = [
         timeout=T,
     ),
     # sweep: samples, samples × steps, samples × steps × substeps, solve_ivp intervals, CSV rows
-    Case("lim-sweep-samples-1e6", ["sweep", "--samples", "1000000", *OUT], 2, "from 1 to 100000", timeout=T),
     Case(
-        "lim-sweep-samples-just-beyond", ["sweep", "--samples", str(S_MAX + 1), *OUT], 2, "from 1 to 100000", timeout=T
+        "lim-sweep-samples-1e6",
+        ["sweep", "--samples", "1000000", *OUT],
+        2,
+        "limit of 100,000 per sweep in one process; run it on a Dask cluster",
+        timeout=T,
+    ),
+    Case(
+        "lim-sweep-samples-just-beyond",
+        ["sweep", "--samples", str(S_MAX + 1), *OUT],
+        2,
+        "limit of 100,000 per sweep in one process",
+        timeout=T,
+    ),
+    Case(
+        "lim-sweep-samples-beyond-a-cluster",
+        ["sweep", "--samples", str(limits.MAX_DISTRIBUTED_SAMPLES + 1), *OUT],
+        2,
+        "from 1 to 1000000",
+        timeout=T,
     ),
     Case(
         "lim-sweep-substeps", ["sweep", "--samples", "1", "--substeps", "10001", *OUT], 2, "from 1 to 10000", timeout=T

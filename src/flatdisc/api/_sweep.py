@@ -14,7 +14,7 @@ from ..config.reader import Reader, check_numbers
 from ..config.uncertainty import UncertaintySpec, parse_uncertainty
 from ..errors import ConfigError
 from ..io.files import finite_json
-from ..io.limits import MAX_SAMPLES
+from ..io.limits import MAX_DISTRIBUTED_SAMPLES, MAX_SAMPLES
 from ..simulation.sweep import DEFAULT_CHUNK
 from ..studies.monte_carlo import (
     DEFAULT_CHECK,
@@ -183,8 +183,17 @@ def sweep(
     temporary file in sample order as the chunks come back."""
     if (samples is None) == (initial_states is None):
         raise ConfigError("give exactly one of samples or initial_states")
-    if samples is not None and not (isinstance(samples, (int, np.integer)) and 1 <= samples <= MAX_SAMPLES):
-        raise ConfigError(f"samples must be an integer from 1 to {MAX_SAMPLES}, got {samples!r}")
+    limit = MAX_SAMPLES if scheduler is None else MAX_DISTRIBUTED_SAMPLES
+    if samples is not None and not (isinstance(samples, (int, np.integer)) and 1 <= samples <= limit):
+        big = isinstance(samples, (int, np.integer)) and samples > limit
+        if big and scheduler is None and samples <= MAX_DISTRIBUTED_SAMPLES:
+            raise ConfigError(
+                f"{samples:,} samples exceed the limit of {MAX_SAMPLES:,} per sweep in one process; run it on a "
+                f"Dask cluster (scheduler / --scheduler local:N or an address: up to {MAX_DISTRIBUTED_SAMPLES:,}) "
+                "or split it"
+            )
+        where = "" if scheduler is None else " on a cluster"
+        raise ConfigError(f"samples must be an integer from 1 to {limit:,}{where}, got {samples!r}")
     if integrator not in ("rk4", "solve_ivp"):
         raise ConfigError(f"integrator must be 'rk4' or 'solve_ivp', got {integrator!r}")
     if not isinstance(substeps, (int, np.integer)) or substeps < 1:

@@ -11,7 +11,7 @@ from pathlib import Path
 from .. import api
 from ..examples_path import bundled_example
 from ..io.files import json_text
-from ..io.limits import MAX_SAMPLES, MAX_SUBSTEPS
+from ..io.limits import MAX_DISTRIBUTED_SAMPLES, MAX_SAMPLES, MAX_SUBSTEPS
 from ..io.progress import StderrProgress
 from ..simulation.sweep import DEFAULT_CHUNK
 from ..studies.monte_carlo import DEFAULT_CHECK, DEFAULT_RADIUS, DEFAULT_SUBSTEPS
@@ -49,7 +49,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("config", type=Path, nargs="?", default=None, help="config file (default: the bundled seed example)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--initial-states", type=Path, metavar="FILE", help="CSV file, one initial state per row")
-    src.add_argument("--samples", type=integer(1, MAX_SAMPLES), metavar="N", help="draw N initial states from a box")
+    src.add_argument(
+        "--samples",
+        type=integer(1, MAX_DISTRIBUTED_SAMPLES),
+        metavar="N",
+        help=f"draw N initial states from a box (at most {MAX_SAMPLES:,}; {MAX_DISTRIBUTED_SAMPLES:,} with --scheduler)",
+    )
     p.add_argument(
         "--seed",
         type=integer(0),

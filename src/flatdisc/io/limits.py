@@ -41,6 +41,7 @@ from ..errors import ConfigError
 
 MAX_STEPS = 200_000  # run: ~1 min, ~0.9 GB, a 120 MB trajectory.csv on 2 cores
 MAX_SAMPLES = 100_000  # sweep: samples or initial-state rows (chunked: ~230 MiB peak, sweep.json 0.6 MB)
+MAX_DISTRIBUTED_SAMPLES = 1_000_000  # sweep --scheduler: the client keeps ~200 B per sample (~200 MB); work ×10
 MAX_SAMPLE_STEPS = 20_000_000  # sweep: samples × steps (~80 s at 10⁵ × 200)
 MAX_RK4_SUBSTEPS = 1_000_000_000  # sweep: samples × steps × substeps (~2 min)
 MAX_SUBSTEPS = 10_000  # sweep --substeps; [simulation] plant = { method = "rk4", substeps }

@@ -38,7 +38,14 @@ from ..errors import ConfigError
 from ..figures.render import discard_stale, png_or_warning
 from ..figures.sweep import failures_png, histogram_png
 from ..io.files import json_text, write_files
-from ..io.limits import MAX_RK4_SUBSTEPS, MAX_SAMPLE_STEPS, MAX_SAMPLES, MAX_STEPS, MAX_SUBSTEPS
+from ..io.limits import (
+    MAX_DISTRIBUTED_SAMPLES,
+    MAX_RK4_SUBSTEPS,
+    MAX_SAMPLE_STEPS,
+    MAX_SAMPLES,
+    MAX_STEPS,
+    MAX_SUBSTEPS,
+)
 from ..io.progress import Progress
 from ..model.display import shown_text
 from ..simulation.batched_plant import ParametricPlant
@@ -236,7 +243,9 @@ def _steps(problem: Problem) -> int:
     return steps
 
 
-def require_limits(problem: Problem, count: int, *, integrator: str, substeps: int, check: int) -> None:
+def require_limits(
+    problem: Problem, count: int, *, integrator: str, substeps: int, check: int, distributed: bool = False
+) -> None:
     """The sweep's size, refused before any work (see :mod:`flatdisc.io.limits`): ``count``
     samples of K = horizon/h steps; the batched loop costs count·K controller and model
     evaluations and count·K·substeps RK4 steps, each sample integrated by ``solve_ivp``
@@ -245,22 +254,25 @@ def require_limits(problem: Problem, count: int, *, integrator: str, substeps: i
     if sim is None or not isinstance(problem.h, (int, float)):
         return  # refused with its reason by prepare
     steps = sim.horizon / problem.h
-    if count > MAX_SAMPLES:
-        raise ConfigError(
-            f"{count:,} samples exceed the limit of {MAX_SAMPLES:,} per sweep; split it into several sweeps"
-        )
+    # on a cluster the work is the workers'; the client keeps ~200 B per sample
+    max_samples = MAX_DISTRIBUTED_SAMPLES if distributed else MAX_SAMPLES
+    max_sample_steps = MAX_SAMPLE_STEPS * (MAX_DISTRIBUTED_SAMPLES // MAX_SAMPLES if distributed else 1)
+    max_rk4 = MAX_RK4_SUBSTEPS * (MAX_DISTRIBUTED_SAMPLES // MAX_SAMPLES if distributed else 1)
+    if count > max_samples:
+        hint = "split it into several sweeps" if distributed else "run it on a cluster (--scheduler) or split it"
+        raise ConfigError(f"{count:,} samples exceed the limit of {max_samples:,} per sweep; {hint}")
     if substeps > MAX_SUBSTEPS:
         raise ConfigError(f"--substeps {substeps:,} exceeds the limit of {MAX_SUBSTEPS:,}")
     where = f"{problem.source}: sweep of {count:,} samples × {steps:.6g} steps (horizon {sim.horizon:g} s, h = {problem.h:g})"
-    if count * steps > MAX_SAMPLE_STEPS:
+    if count * steps > max_sample_steps:
         raise ConfigError(
-            f"{where}: {count * steps:,.0f} sample-steps exceed the limit of {MAX_SAMPLE_STEPS:,}; "
+            f"{where}: {count * steps:,.0f} sample-steps exceed the limit of {max_sample_steps:,}; "
             "use fewer samples, a shorter horizon or a larger h"
         )
-    if integrator == "rk4" and count * steps * substeps > MAX_RK4_SUBSTEPS:
+    if integrator == "rk4" and count * steps * substeps > max_rk4:
         raise ConfigError(
             f"{where} × {substeps:,} substeps: {count * steps * substeps:,.0f} RK4 steps exceed the limit of "
-            f"{MAX_RK4_SUBSTEPS:,}; use fewer substeps or samples"
+            f"{max_rk4:,}; use fewer substeps or samples"
         )
     exact = count if integrator == "solve_ivp" else min(max(int(check), 0), count)
     if exact * steps > MAX_STEPS:
@@ -316,7 +328,14 @@ def run_study(
     if seed is None:
         seed = spec.seed if spec is not None and spec.seed is not None else 0
     count = len(np.atleast_2d(initial)) if initial is not None else int(samples or 0)
-    require_limits(problem, count, integrator=integrator, substeps=int(substeps), check=int(check))
+    require_limits(
+        problem,
+        count,
+        integrator=integrator,
+        substeps=int(substeps),
+        check=int(check),
+        distributed=simulate is not None,
+    )
     t0 = time.perf_counter()
     vc, model, K, _ = prepare(problem, allow_unstable=allow_unstable)
     sim = problem.simulation
