@@ -342,3 +342,11 @@ def test_so3_kinematics_chart_boundary_is_the_rotations_by_pi():
     vc = verify(problem.system, problem.certificate)
     R11, R22, R33 = sp.symbols("R11 R22 R33", real=True)
     assert len(vc.chart_boundary) == 1 and sp.expand(vc.chart_boundary[0] - (R11 + R22 + R33 + 1)) == 0
+
+
+def test_derive_refuses_a_manifold_model_at_once():
+    result = __import__("subprocess").run(
+        ["flatdisc", "derive", str(QUAD)], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert result.returncode == 2
+    assert "not supported for states on a manifold" in result.stderr

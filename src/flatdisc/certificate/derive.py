@@ -91,6 +91,11 @@ def derive(
     ``progress`` receives one line per stage (differentiation, decoupling matrix, solve,
     verification); :class:`StderrProgress` prints them on stderr.
     """
+    if system.manifolds:
+        raise ConfigError(
+            f"{system.name}: deriving a certificate from flat outputs is not supported for states on a manifold "
+            f"({', '.join(b.kind for b in system.manifolds)}) yet; write the certificate (see examples/quadrotor.toml)"
+        )
     m = system.m
     phi = [as_expr(e) for e in flat_outputs]
     if len(phi) != m:
