@@ -325,7 +325,7 @@ class NewtonKernel:
     the sums of DΦ⁻¹r differ from LAPACK's).
     """
 
-    chunk = 4096  # samples per batched iteration (independent samples: results do not depend on it)
+    chunk = 8192  # samples per batched iteration (independent samples: results do not depend on it)
 
     def __init__(self, coords: Coordinates, A_h: np.ndarray, B_h: np.ndarray) -> None:
         inv = coords.inverse
@@ -545,105 +545,236 @@ class NewtonKernel:
         return X.T.reshape(batch + (n,)), ok.reshape(batch)
 
     @staticmethod
-    def _columns(values, count: int) -> np.ndarray:
-        """Generated outputs (arrays or constants) stacked as rows of a (k, count) array."""
-        out = np.empty((len(values), count))
-        for i, c in enumerate(values):
-            out[i] = c
+    def _columns(values, count: int, inputs: Sequence = ()) -> list[np.ndarray]:
+        """Generated outputs (arrays or constants) as fresh, writable float columns of
+        length ``count`` (a constant is broadcast; an output that is one of ``inputs`` is
+        copied, so that no column aliases another)."""
+        out = []
+        seen = {id(u) for u in inputs}
+        for c in values:
+            if type(c) is np.ndarray and c.shape == (count,) and c.dtype == np.float64 and id(c) not in seen:
+                seen.add(id(c))
+                out.append(c)
+            else:
+                col = np.empty(count)
+                col[...] = c
+                out.append(col)
         return out
 
     def _iterate(self, X: np.ndarray, Vc: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
-        """The batched iteration on columns X (n, N), in place; (X, ok)."""
-        n, nq = self.n, self._nq
-        o = self._start(*X, *Vc)
-        W = self._columns(o[:n], N)
-        R = self._columns(o[n : 2 * n], N)
-        C = self._columns(o[2 * n :], N)  # Φ's temporaries that DΦ reads, at X
-        tol = self._tol * (1.0 + np.abs(W).max(axis=0))
-        norm = np.abs(R).max(axis=0)
-        ok = np.zeros(N, dtype=bool)
-        failed = np.zeros(N, dtype=bool)  # rejected: for PhiInverse
-        Q = np.full((nq, N), np.nan)
-        have = np.zeros(N, dtype=bool)
-        for _ in range(self._maxiter):
-            ok |= (norm <= tol) & ~failed
-            idx = np.flatnonzero(~ok & ~failed)
-            if idx.size == 0:
-                break
-            full = idx.size == N
-            sel = slice(None) if full else idx
-            o = self._direction(*X[:, sel], *C[:, sel], *R[:, sel])
-            good = np.broadcast_to(o[-1], (idx.size,))
-            D = self._columns(o[:n], idx.size)
-            Qi = self._columns(o[n:-1], idx.size)
-            if not good.all():
-                failed[idx[~good]] = True
-                idx, D, Qi, full = idx[good], D[:, good], Qi[:, good], False
-                sel = idx
-                if idx.size == 0:
+        """The batched iteration on the columns X (n, N) of one chunk; (ξ⁺ as (n, N), ok).
+
+        Every operation is elementwise over the samples, so a sample's iterate does not
+        depend on which others are computed with it: while most samples are active the
+        generated functions run on the whole chunk and the results are kept by mask
+        (``numpy.where``); once the active set is small it is gathered and iterated alone
+        (:meth:`_newton`), then scattered back."""
+        n = self.n
+        st = _NewtonState()
+        st.x = [X[i] for i in range(n)]
+        o = self._start(*st.x, *Vc)
+        st.w = self._columns(o[:n], N, st.x)
+        st.r = self._columns(o[n : 2 * n], N, (*st.x, *st.w))
+        st.c = self._columns(o[2 * n :], N, (*st.x, *st.w, *st.r))  # Φ's temporaries that DΦ reads, at x
+        st.tol = self._tol * (1.0 + _abs_max(st.w))
+        st.norm = _abs_max(st.r)
+        st.ok = np.zeros(N, dtype=bool)
+        st.failed = np.zeros(N, dtype=bool)  # rejected: for PhiInverse
+        st.have = np.zeros(N, dtype=bool)  # has the DΦ⁻¹ of some iterate in Q
+        st.q = None  # DΦ⁻¹ of the last iterate (where ``have``), made by the first direction
+        self._newton(st, self._maxiter)
+        st.ok &= ~st.failed
+        self._polish_all(st)
+        out = np.empty((n, N))
+        for i in range(n):
+            out[i] = st.x[i]
+        out[:, ~st.ok] = np.nan
+        return out, st.ok
+
+    GATHER = 0.5
+    """Fraction of a chunk below which the active samples are gathered and iterated alone."""
+
+    def _newton(self, st: _NewtonState, iters: int) -> None:
+        """At most ``iters`` Newton iterations (rules 1–4 of :mod:`.tolerances`) on ``st``."""
+        n, N = self.n, st.norm.shape[0]
+        for it in range(iters):
+            st.ok |= (st.norm <= st.tol) & ~st.failed
+            act = ~(st.ok | st.failed)
+            k = int(np.count_nonzero(act))
+            if k == 0:
+                return
+            if k < self.GATHER * N:
+                idx = np.flatnonzero(act)
+                sub = st.gather(idx)
+                self._newton(sub, iters - it)
+                st.scatter(idx, sub)
+                return
+            o = self._direction(*st.x, *st.c, *st.r)
+            good = np.broadcast_to(o[-1], (N,))
+            bad = act & ~good
+            if bad.any():
+                st.failed |= bad
+                act &= good
+                k = int(np.count_nonzero(act))
+                if k == 0:
                     continue
-            if full:
-                Q = Qi
+            every = k == N
+            d = o[:n]
+            qs = self._columns(o[n:-1], N, (*st.x, *st.c, *st.r))
+            if every or st.q is None:  # (no sample had a DΦ⁻¹: take the whole chunk's)
+                st.q = qs
             else:
-                Q[:, sel] = Qi
-            have[sel] = True
-            Xi, Wi, Ni = X[:, sel], W[:, sel], norm[sel]
-            t = np.ones(idx.size)
-            pending = np.ones(idx.size, dtype=bool)
-            new = None  # (ξ, r, carried temporaries, ‖r‖∞) after the line search, copied on demand
-            for _ls in range(self._halvings):
-                p = np.flatnonzero(pending)
-                if p.size == 0:
-                    break
-                every = p.size == idx.size
-                trial = Xi - t * D if every else Xi[:, p] - t[p] * D[:, p]
-                o = self._trial(*trial, *(Wi if every else Wi[:, p]))
-                tn = np.broadcast_to(o[-1], (p.size,))
-                accept = np.isfinite(tn) & (tn < (1 - self._armijo * t[p]) * Ni[p])
-                if every and accept.all():  # the usual case: the full step for every sample
-                    new = (trial, self._columns(o[:n], p.size), self._columns(o[n:-1], p.size), np.array(tn))
-                    pending[:] = False
-                    break
-                if new is None:
-                    new = (Xi.copy(), R[:, sel].copy(), C[:, sel].copy(), Ni.copy())
-                a = p[accept]
-                new[0][:, a], new[3][a] = trial[:, accept], tn[accept]
-                new[1][:, a] = self._columns(o[:n], p.size)[:, accept]
-                new[2][:, a] = self._columns(o[n:-1], p.size)[:, accept]
-                pending[a] = False
-                t[p[~accept]] /= 2
-            if pending.any():
-                stuck = pending & ~(Ni <= tol[sel] * self._stall)
-                failed[idx[stuck]] = True
-                ok[idx[pending & ~stuck]] = True
-            if new is not None:
-                X[:, sel], R[:, sel], C[:, sel], norm[sel] = new
-        ok &= ~failed
-        # polishing, as PhiInverse._polish
-        idx = np.flatnonzero(ok & (norm > 0.0))
-        fresh = idx[~have[idx]]
-        if fresh.size:
-            o = self._direction(*X[:, fresh], *C[:, fresh], *R[:, fresh])
-            good = np.broadcast_to(o[-1], (fresh.size,))
-            Q[:, fresh] = self._columns(o[n:-1], fresh.size)
-            ok[fresh[~good]] = False
-            idx = idx[ok[idx]]
-        for _ in range(self._polish):
-            if idx.size == 0:
-                break
-            full = idx.size == N
-            sel = slice(None) if full else idx
-            D = self._columns(self._apply(*Q[:, sel], *R[:, sel]), idx.size)
-            trial = X[:, sel] - D
-            o = self._trial(*trial, *W[:, sel])
-            tn = np.broadcast_to(o[-1], (idx.size,))
-            better = np.isfinite(tn) & (tn < norm[sel])
-            if full and better.all():
-                X[:], R[:], norm[:] = trial, self._columns(o[:n], N), tn
-                idx = idx[norm > 0.0]
+                st.q = [np.where(act, a, b) for a, b in zip(qs, st.q, strict=True)]
+            st.have |= act
+            # the line search: the full step t = 1 for every sample at once
+            trial = [st.x[i] - d[i] for i in range(n)]
+            o = self._trial(*trial, *st.w)
+            tn = np.broadcast_to(o[-1], (N,))
+            accept = act & np.isfinite(tn) & (tn < (1 - self._armijo * 1.0) * st.norm)
+            na = int(np.count_nonzero(accept))
+            s_new = self._columns(o[:n], N, (*trial, *st.w))
+            c_new = self._columns(o[n:-1], N, (*trial, *st.w, *s_new))
+            if na == N:  # the usual case: the full step for every sample
+                st.x, st.r, st.c, st.norm = trial, s_new, c_new, np.array(tn)
                 continue
-            a = idx[better]
-            X[:, a], R[:, a], norm[a] = trial[:, better], self._columns(o[:n], idx.size)[:, better], tn[better]
-            idx = a[norm[a] > 0.0]
-        X[:, ~ok] = np.nan
-        return X, ok
+            pend = np.flatnonzero(act & ~accept)
+            Ni = st.norm[pend]
+            Dp = [np.broadcast_to(d[i], (N,))[pend] for i in range(n)]
+            if na:
+                st.x = [np.where(accept, a, b) for a, b in zip(trial, st.x, strict=True)]
+                st.r = [np.where(accept, a, b) for a, b in zip(s_new, st.r, strict=True)]
+                st.c = [np.where(accept, a, b) for a, b in zip(c_new, st.c, strict=True)]
+                st.norm = np.where(accept, tn, st.norm)
+            if pend.size:
+                self._halvings_rest(st, pend, Dp, Ni)
+
+    def _halvings_rest(self, st: _NewtonState, pend: np.ndarray, Dp: list, Ni: np.ndarray) -> None:
+        """The line search's steps t = 1/2, 1/4, … for the samples ``pend`` whose full step
+        was refused (rule 3), then rule 4 for those where no step was accepted."""
+        n = self.n
+        Xi = np.array([st.x[i][pend] for i in range(n)])
+        Wi = np.array([st.w[i][pend] for i in range(n)])
+        D = np.array(Dp)
+        t = np.full(pend.size, 0.5)
+        pending = np.ones(pend.size, dtype=bool)
+        for _ls in range(self._halvings - 1):
+            p = np.flatnonzero(pending)
+            if p.size == 0:
+                break
+            trial = Xi[:, p] - t[p] * D[:, p]
+            o = self._trial(*trial, *Wi[:, p])
+            tn = np.broadcast_to(o[-1], (p.size,))
+            accept = np.isfinite(tn) & (tn < (1 - self._armijo * t[p]) * Ni[p])
+            a = p[accept]
+            if a.size:
+                g = pend[a]
+                s_new = self._columns(o[:n], p.size, tuple(trial))
+                c_new = self._columns(o[n:-1], p.size, tuple(trial))
+                for i in range(n):
+                    st.x[i][g] = trial[i][accept]
+                    st.r[i][g] = s_new[i][accept]
+                for j in range(len(st.c)):
+                    st.c[j][g] = c_new[j][accept]
+                st.norm[g] = tn[accept]
+            pending[a] = False
+            t[p[~accept]] /= 2
+        if pending.any():
+            stuck = pending & ~(Ni <= st.tol[pend] * self._stall)
+            st.failed[pend[stuck]] = True
+            st.ok[pend[pending & ~stuck]] = True
+
+    def _polish_all(self, st: _NewtonState) -> None:
+        """Rule 5: up to POLISH_STEPS simplified Newton steps, each kept where it lowers ‖r‖∞."""
+        n, N = self.n, st.norm.shape[0]
+        act = st.ok & (st.norm > 0.0)
+        fresh = np.flatnonzero(act & ~st.have)
+        if fresh.size:  # converged at once: the DΦ⁻¹ of DΦ(ξ)
+            o = self._direction(*(a[fresh] for a in st.x), *(a[fresh] for a in st.c), *(a[fresh] for a in st.r))
+            good = np.broadcast_to(o[-1], (fresh.size,))
+            if st.q is None:
+                st.q = [np.empty(N) for _ in range(self._nq)]
+            for q, col in zip(st.q, self._columns(o[n:-1], fresh.size), strict=True):
+                q[fresh] = col
+            st.ok[fresh[~good]] = False
+            act &= st.ok
+        for _ in range(self._polish):
+            k = int(np.count_nonzero(act))
+            if k == 0:
+                break
+            if k >= self.GATHER * N:
+                d = self._apply(*st.q, *st.r)
+                trial = [st.x[i] - d[i] for i in range(n)]
+                o = self._trial(*trial, *st.w)
+                tn = np.broadcast_to(o[-1], (N,))
+                better = act & np.isfinite(tn) & (tn < st.norm)
+                s_new = self._columns(o[:n], N, trial)
+                if np.count_nonzero(better) == N:
+                    st.x, st.r, st.norm = trial, s_new, np.array(tn)
+                else:
+                    st.x = [np.where(better, a, b) for a, b in zip(trial, st.x, strict=True)]
+                    st.r = [np.where(better, a, b) for a, b in zip(s_new, st.r, strict=True)]
+                    st.norm = np.where(better, tn, st.norm)
+                act = better & (st.norm > 0.0)
+                continue
+            idx = np.flatnonzero(act)
+            d = self._apply(*(a[idx] for a in st.q), *(a[idx] for a in st.r))
+            trial = [st.x[i][idx] - d[i] for i in range(n)]
+            o = self._trial(*trial, *(a[idx] for a in st.w))
+            tn = np.broadcast_to(o[-1], (idx.size,))
+            better = np.isfinite(tn) & (tn < st.norm[idx])
+            g = idx[better]
+            s_new = o[:n]
+            for i in range(n):
+                st.x[i][g] = trial[i][better]
+                st.r[i][g] = np.broadcast_to(s_new[i], (idx.size,))[better]
+            st.norm[g] = tn[better]
+            act = np.zeros(N, dtype=bool)
+            act[g[st.norm[g] > 0.0]] = True
+
+
+def _abs_max(cols: Sequence[np.ndarray]) -> np.ndarray:
+    """maxᵢ |colᵢ| elementwise (NaN where any is NaN, as ``numpy.max``)."""
+    out = np.abs(cols[0])
+    for c in cols[1:]:
+        np.maximum(out, np.abs(c), out=out)
+    return out
+
+
+class _NewtonState:
+    """The batched iteration's state, as lists of columns (one float array per
+    coordinate) and per-sample arrays; :meth:`gather`/:meth:`scatter` move a subset."""
+
+    x: list[np.ndarray]
+    w: list[np.ndarray]
+    r: list[np.ndarray]
+    c: list[np.ndarray]
+    q: list[np.ndarray] | None
+    tol: np.ndarray
+    norm: np.ndarray
+    ok: np.ndarray
+    failed: np.ndarray
+    have: np.ndarray
+    LISTS = ("x", "r", "c", "q")  # what an iteration changes (w, tol: inputs, never written)
+    ARRAYS = ("norm", "ok", "failed", "have")
+
+    def gather(self, idx: np.ndarray) -> _NewtonState:
+        """The state of the samples ``idx`` (copies)."""
+        sub = _NewtonState()
+        for name in (*self.LISTS, "w"):
+            cols = getattr(self, name)
+            setattr(sub, name, None if cols is None else [a[idx] for a in cols])
+        for name in (*self.ARRAYS, "tol"):
+            setattr(sub, name, getattr(self, name)[idx])
+        return sub
+
+    def scatter(self, idx: np.ndarray, sub: _NewtonState) -> None:
+        """Write the state of :meth:`gather`'s ``sub`` back to the samples ``idx``."""
+        if self.q is None and sub.q is not None:
+            self.q = [np.empty(self.norm.shape[0]) for _ in sub.q]
+        for name in self.LISTS:
+            if getattr(sub, name) is None:
+                continue
+            for a, b in zip(getattr(self, name), getattr(sub, name), strict=True):
+                a[idx] = b
+        for name in self.ARRAYS:
+            getattr(self, name)[idx] = getattr(sub, name)
