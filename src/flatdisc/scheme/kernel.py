@@ -534,15 +534,17 @@ class NewtonKernel:
         v = np.asarray(v, dtype=float)
         batch = np.broadcast_shapes(xi.shape[:-1], v.shape[:-1])
         n = self.n
-        X = np.array(np.broadcast_to(xi, batch + (n,)).reshape(-1, n).T)
-        Vc = np.broadcast_to(v, batch + (self.m,)).reshape(-1, self.m).T
-        N = X.shape[1]
+        Xs = np.broadcast_to(xi, batch + (n,)).reshape(-1, n)
+        Vs = np.broadcast_to(v, batch + (self.m,)).reshape(-1, self.m)
+        N = Xs.shape[0]
+        out = np.empty((N, n))
         ok = np.empty(N, dtype=bool)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             for s in range(0, N, self.chunk):  # chunks: the working columns stay in cache
                 e = min(N, s + self.chunk)
-                X[:, s:e], ok[s:e] = self._iterate(X[:, s:e].copy(), np.ascontiguousarray(Vc[:, s:e]), e - s)
-        return X.T.reshape(batch + (n,)), ok.reshape(batch)
+                X = np.array(Xs[s:e].T, order="C")  # a copy: the iteration writes into its rows
+                ok[s:e] = self._iterate(X, np.array(Vs[s:e].T, order="C"), e - s, out[s:e])
+        return out.reshape(batch + (n,)), ok.reshape(batch)
 
     @staticmethod
     def _columns(values, count: int, inputs: Sequence = ()) -> list[np.ndarray]:
@@ -561,8 +563,9 @@ class NewtonKernel:
                 out.append(col)
         return out
 
-    def _iterate(self, X: np.ndarray, Vc: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
-        """The batched iteration on the columns X (n, N) of one chunk; (ξ⁺ as (n, N), ok).
+    def _iterate(self, X: np.ndarray, Vc: np.ndarray, N: int, dest: np.ndarray) -> np.ndarray:
+        """The batched iteration on the columns X (n, N) of one chunk (overwritten): ξ⁺ into
+        the rows of ``dest`` (N, n), NaN where rejected; returns ok.
 
         Every operation is elementwise over the samples, so a sample's iterate does not
         depend on which others are computed with it: while most samples are active the
@@ -585,11 +588,10 @@ class NewtonKernel:
         self._newton(st, self._maxiter)
         st.ok &= ~st.failed
         self._polish_all(st)
-        out = np.empty((n, N))
         for i in range(n):
-            out[i] = st.x[i]
-        out[:, ~st.ok] = np.nan
-        return out, st.ok
+            dest[:, i] = st.x[i]
+        dest[~st.ok] = np.nan
+        return st.ok
 
     GATHER = 0.5
     """Fraction of a chunk below which the active samples are gathered and iterated alone."""
@@ -697,7 +699,7 @@ class NewtonKernel:
                 q[fresh] = col
             st.ok[fresh[~good]] = False
             act &= st.ok
-        for _ in range(self._polish):
+        for step in range(self._polish):
             k = int(np.count_nonzero(act))
             if k == 0:
                 break
@@ -712,6 +714,8 @@ class NewtonKernel:
                     st.x, st.r, st.norm = trial, s_new, np.array(tn)
                 else:
                     st.x = [np.where(better, a, b) for a, b in zip(trial, st.x, strict=True)]
+                    if step == self._polish - 1:  # the last step: r and ‖r‖∞ are not read again
+                        break
                     st.r = [np.where(better, a, b) for a, b in zip(s_new, st.r, strict=True)]
                     st.norm = np.where(better, tn, st.norm)
                 act = better & (st.norm > 0.0)
