@@ -354,6 +354,9 @@ class NewtonKernel:
         q = {ij: f"_q{ij[0]}_{ij[1]}" for ij in qn}
         self._nq = len(qn)
         tol, maxiter = float(inv.tol), int(inv.maxiter)
+        avail = {str(x) for x in P} | set(carry) | {str(t) for t, _ in repl if t not in need}
+        jkey = self._abs_keys(repl, dict(zip(nz, outs[n:], strict=True)), avail)
+        keys = list(dict.fromkeys(jkey.values()))  # |DΦ entries| computed once per distinct key
 
         def blocks(backend: str) -> tuple[list[str], list[str], list[str]]:
             pr = PRINTERS[backend]({"fully_qualified_modules": True, "inline": True, "allow_unknown_functions": False})
@@ -362,13 +365,19 @@ class NewtonKernel:
             jac_l = [f"{s} = {pr.doprint(e)}" for s, e in repl if s not in need]
             jac_l += [f"_j{k} = {pr.doprint(e)}" for k, e in zip(nz, outs[n:], strict=True)]
             absf = "abs" if backend == "math" else "numpy.abs"
-            cj = [_sum_text([f"{absf}(_j{i * n + j})" for i in range(n) if i * n + j in set(nz)]) for j in range(n)]
+            aj = {k: f"_aa{keys.index(jkey[k])}" if k in jkey else f"{absf}(_j{k})" for k in nz}
+            cj = [_sum_text([aj[i * n + j] for i in range(n) if i * n + j in aj]) for j in range(n)]
             cq = [_sum_text([f"{absf}({q[(i, j)]})" for i in range(n) if (i, j) in q]) for j in range(n)]
+            apiv = {f"_j{k}": a for k, a in aj.items()}
             inv_l = list(elim.lines) + [f"{q[ij]} = {elim.inverse[ij]}" for ij in qn]
-            inv_l += [f"_cj{j} = {c}" for j, c in enumerate(cj)] + [f"_cq{j} = {c}" for j, c in enumerate(cq)]
+            inv_l += [f"_aa{u} = {absf}({key})" for u, key in enumerate(keys)]
+            first = {c: j for j, c in reversed(list(enumerate(cj)))}  # equal column sums: computed once
+            inv_l += [f"_cj{j} = {c}" if first[c] == j else f"_cj{j} = _cj{first[c]}" for j, c in enumerate(cj)]
+            inv_l += [f"_cq{j} = {c}" for j, c in enumerate(cq)]
             join = " and " if backend == "math" else " & "
             inv_l += [
-                "_pok = " + join.join(f"({absf}({pv}) >= {PIVOT_MIN!r}*_cj{c})" for pv, c in elim.pivots),
+                "_pok = "
+                + join.join(f"({apiv.get(pv, f'{absf}({pv})')} >= {PIVOT_MIN!r}*_cj{c})" for pv, c in elim.pivots),
                 f"_chk = {_sum_text([f'_cj{j}' for j in range(n)] + [f'_cq{j}' for j in range(n)])}",
                 f"_kappa = ({_max_text([f'_cj{j}' for j in range(n)], backend)})"
                 f"*({_max_text([f'_cq{j}' for j in range(n)], backend)})",
@@ -509,6 +518,35 @@ class NewtonKernel:
             POLISH_STEPS,
             STALL_FACTOR,
         )
+
+    @staticmethod
+    def _abs_keys(
+        repl: list[tuple[sp.Symbol, sp.Expr]], entries: dict[int, sp.Expr], avail: set[str]
+    ) -> dict[int, str]:
+        """For the DΦ entries that are a symbol or its negative, possibly through a chain of
+        such assignments (to symbols in ``avail``: those the DΦ part can read), the name of
+        that symbol: |entry| = |symbol| exactly, so entries with the same key share one
+        ``abs`` in the condition number's column sums."""
+        defs = dict(repl)
+
+        def bare(e: sp.Expr) -> sp.Symbol | None:
+            if isinstance(e, sp.Symbol):
+                return e
+            if isinstance(e, sp.Mul) and len(e.args) == 2 and e.args[0] == -1 and isinstance(e.args[1], sp.Symbol):
+                return e.args[1]
+            return None
+
+        out = {}
+        for k, e in entries.items():
+            sym = bare(e)
+            for _ in range(len(defs)):
+                nxt = None if sym is None or sym not in defs else bare(defs[sym])
+                if nxt is None or str(nxt) not in avail:
+                    break
+                sym = nxt
+            if sym is not None and str(sym) in avail:
+                out[k] = str(sym)
+        return out
 
     @staticmethod
     def _reference_jacobian(coords: Coordinates) -> np.ndarray:
