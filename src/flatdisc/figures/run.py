@@ -39,6 +39,7 @@ the title states the schedule instead."""
 
 
 _tex = tex
+LEGEND_EXPRESSION_MAX = 40  # characters of a flat output's LaTeX shown in a legend
 """``$latex$`` when mathtext parses it, else literal text (:func:`.text.tex`)."""
 
 
@@ -498,7 +499,9 @@ def _draw_manifold(
             left_axes.append(ax)
             for j, i in enumerate(unmatched):
                 c = colors[j % len(colors)]
-                ax.plot(t, result.flat_plant[:, i], color=c, label=f"$\\varphi_{{{i + 1}}}$ = {_tex(flat_names[i])}")
+                # a long expression would overflow the legend: then the symbol alone
+                named = f" = {_tex(flat_names[i])}" if len(str(flat_names[i])) <= LEGEND_EXPRESSION_MAX else ""
+                ax.plot(t, result.flat_plant[:, i], color=c, label=f"$\\varphi_{{{i + 1}}}$" + named)
                 reference(ax, i, c)
             ax.set_ylabel("flat output")
             _legend_on_top(ax, ax.get_legend_handles_labels()[0] + [ref_handle])
