@@ -217,7 +217,8 @@ def _draw(
         ax = fig.add_subplot(gs[2, 1], sharex=first)
         for i, name in enumerate(flat_names):
             c = colors[i % len(colors)]
-            ax.plot(t, result.flat_plant[:, i], color=c, label=f"$\\varphi_{i + 1}$ = {_tex(name)}")
+            named = f" = {_tex(name)}" if len(str(name)) <= LEGEND_EXPRESSION_MAX else ""  # no overflow
+            ax.plot(t, result.flat_plant[:, i], color=c, label=f"$\\varphi_{i + 1}$" + named)
             ax.plot(t, result.flat_ref[:, i], "--", color=c, lw=0.8)
         handles = ax.get_legend_handles_labels()[0] + [
             Line2D([], [], color="k", ls="--", lw=0.8, label="reference $\\varphi^*$")
