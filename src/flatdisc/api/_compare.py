@@ -37,7 +37,7 @@ from ..studies.comparison import (
     write_comparison,
 )
 from ..studies.experiment import prepare
-from ..studies.verdicts import scheme_verdicts
+from ..studies.verdicts import flatness_verdict, scheme_verdicts
 from ._common import Config, as_problem, head
 
 if TYPE_CHECKING:
@@ -213,11 +213,9 @@ def manifold_verdicts(
         return lambda name: _undecided(reason)
 
     def decide(name: str) -> tuple[bool | None, dict[str, Any]]:
+        from ..analysis.manifold_report import discretize_manifold
+
         dmap = maps[name]
-        try:
-            from ..analysis.manifold_report import discretize_manifold
-        except ImportError as exc:
-            return _undecided(f"flatdisc.analysis has no analysis of manifold states ({exc})")
         try:
             scoped = dataclasses.replace(problem, map=dmap) if dmap is not None else problem
             ds, info = discretize_manifold(scoped, "flat" if dmap is not None else name, system="extended", vc=vc)
@@ -226,16 +224,8 @@ def manifold_verdicts(
             test = numerical(lambda: forward_flatness(ds, seed=seed, progress=progress), f"flatness test of {name}")
         except Exception as exc:  # the analysis of manifold states cannot decide it: say why, never guess
             return _undecided(f"{type(exc).__name__}: {exc}")
-        return (test.flat if test.clear_cut else None), {
-            "static_feedback_linearizable": test.static_feedback_linearizable,
-            "dimensions": list(test.dimensions),
-            "seed": test.seed,
-            "decision": "generic rank at a random rational point",
-            "arithmetic": test.ranks["arithmetic"],
-            "clear_cut": test.clear_cut,
-            "notes": list(test.notes),
-            "coordinates": info.as_dict(),
-        }
+        flat, detail = flatness_verdict(test)
+        return flat, {**detail, "coordinates": info.as_dict()}
 
     return decide
 

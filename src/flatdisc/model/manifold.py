@@ -327,35 +327,36 @@ class StateSpace:
                 out = np.maximum(out, d)
         return out
 
-    def parametrization(self) -> tuple[tuple[sp.Symbol, ...], dict[sp.Symbol, sp.Expr]]:
-        """(η, ξ = P(η)): the Euclidean entries as themselves, each block by its rational
-        parametrization; η in the order of the tangent coordinates."""
+    def _assembled(self, block_chart) -> tuple[tuple[sp.Symbol, ...], dict[sp.Symbol, sp.Expr]]:
+        """(η, ξ(η)) with each Euclidean entry as itself and block k by ``block_chart(k)``
+        = (its η, {state: expression}); η in the order of the tangent coordinates."""
         eta: list[sp.Symbol] = []
         subs: dict[sp.Symbol, sp.Expr] = {}
         for kind, k, _j in self.columns:
             if kind == "e":
                 eta.append(self.xi[k])
             else:
-                e, values = self.blocks[k].parametrization()
+                e, values = block_chart(k)
                 eta.extend(e)
                 subs.update(values)
         return tuple(eta), subs
+
+    def parametrization(self) -> tuple[tuple[sp.Symbol, ...], dict[sp.Symbol, sp.Expr]]:
+        """(η, ξ = P(η)): the Euclidean entries as themselves, each block by its rational
+        parametrization; η in the order of the tangent coordinates."""
+        return self._assembled(lambda k: self.blocks[k].parametrization())
 
     def local_chart(self, point: Sequence[float]) -> tuple[tuple[sp.Symbol, ...], dict[sp.Symbol, sp.Expr]]:
         """(η, ξ(η)): a rational chart centred at ``point`` (blocks by
         :meth:`Manifold.local_chart`, Euclidean entries as themselves)."""
         point = np.asarray(point, dtype=float)
-        eta: list[sp.Symbol] = []
-        subs: dict[sp.Symbol, sp.Expr] = {}
-        for kind, k, _j in self.columns:
-            if kind == "e":
-                eta.append(self.xi[k])
-            else:
-                b, idx = self.blocks[k], self.block_index[k]
-                e, values = b.local_chart(point[idx])
-                eta.extend(e)
-                subs.update(dict(zip(b.states, values, strict=True)))
-        return tuple(eta), subs
+
+        def block_chart(k: int):
+            b = self.blocks[k]
+            e, values = b.local_chart(point[self.block_index[k]])
+            return e, dict(zip(b.states, values, strict=True))
+
+        return self._assembled(block_chart)
 
     def constraints(self) -> list[tuple[str, sp.Expr]]:
         """(name, c) for every constraint of every block."""

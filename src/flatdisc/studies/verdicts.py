@@ -29,14 +29,20 @@ def scheme_verdicts(
         if progress is not None:
             progress(f"difference-flatness test of {name}")
         test = numerical(lambda: forward_flatness(ds, seed=seed, progress=progress), f"flatness test of {name}")
-        return (test.flat if test.clear_cut else None), {
-            "static_feedback_linearizable": test.static_feedback_linearizable,
-            "dimensions": list(test.dimensions),
-            "seed": test.seed,
-            "decision": "generic rank at a random rational point",
-            "arithmetic": test.ranks["arithmetic"],
-            "clear_cut": test.clear_cut,
-            "notes": list(test.notes),
-        }
+        return flatness_verdict(test)
 
     return verdict
+
+
+def flatness_verdict(test: Any) -> tuple[bool | None, dict[str, Any]]:
+    """(forward flat?, the test's certificate) of a forward-flatness test result; None
+    where its rank decisions stayed not clear-cut (undecided)."""
+    return (test.flat if test.clear_cut else None), {
+        "static_feedback_linearizable": test.static_feedback_linearizable,
+        "dimensions": list(test.dimensions),
+        "seed": test.seed,
+        "decision": "generic rank at a random rational point",
+        "arithmetic": test.ranks["arithmetic"],
+        "clear_cut": test.clear_cut,
+        "notes": list(test.notes),
+    }
