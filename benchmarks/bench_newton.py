@@ -6,7 +6,9 @@ and RK4 of the same extended system ξ' = F(ξ, v) through the same generated co
 
 Systems: the 6-state 3-D kinematic aircraft (tests/data/aircraft3d.toml) and the crane
 example (8 states), both with a Newton inverse. Targets: one point F_h ≤ 1× RK4; a batch
-of B = 10⁵ samples ≤ 3× Euler. Every ratio is to a baseline measured in the same run,
+of B = 10⁵ samples ≤ 3× Euler, by the NumPy iteration and (Numba installed, FLATDISC_NO_NUMBA
+unset) by the compiled batch loop (flatdisc.scheme.newton_jit), whose compile time is a row
+of its own. Every ratio is to a baseline measured in the same run,
 interleaved with it (median over repeats of the best of a few calls); the rows "before"
 time PhiInverse's own Newton iteration (the path the step took before the fused kernel).
 Prints one Markdown table.
@@ -21,6 +23,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from flatdisc.scheme import jit, newton_jit
 
 HERE = Path(__file__).resolve().parent
 AIRCRAFT = HERE.parent / "tests" / "data" / "aircraft3d.toml"
@@ -122,22 +126,26 @@ def _system(name: str, mt: float, rep: int, samples: int) -> list[tuple[str, str
         )
     )
     xb, vb = _points(model, samples, seed=2)
-    _log(f"{name}: batch of {samples}")
-    t = compare(
-        {"F_h": lambda: model.step_masked(xb, vb), "euler": lambda: euler.step_masked(xb, vb)},
-        min_time=mt,
-        repeat=max(3, rep // 2),
-    )
+    _log(f"{name}: batch of {samples} (NumPy iteration)")
+    with newton_jit.numpy_only():  # the NumPy batch, whether or not Numba is installed
+        t = compare(
+            {"F_h": lambda: model.step_masked(xb, vb), "euler": lambda: euler.step_masked(xb, vb)},
+            min_time=mt,
+            repeat=max(3, rep // 2),
+        )
+        ref, ref_ok = kern.newton.batch(xb, vb)
+    t_numpy = t["F_h"]
     r = t["F_h"] / t["euler"]
     rows.append(
         (
-            f"{name}: batched F_h (Newton), B = {samples}, ≤ 3× Euler",
+            f"{name}: batched F_h (Newton, NumPy), B = {samples}, ≤ 3× Euler",
             f"{t['F_h'] * 1e3:.1f} ms",
             f"Euler {t['euler'] * 1e3:.1f} ms",
             f"{r:.1f}",
             "met" if r <= 3.0 else "not met",
         )
     )
+    rows += _compiled(name, model, kern.newton, xb, vb, ref, ref_ok, t_numpy, mt, rep)
     _log(f"{name}: batch of {samples}, before")
     t = compare(
         {"before": lambda: before(xb, vb), "euler": lambda: euler.step_masked(xb, vb)},
@@ -154,6 +162,47 @@ def _system(name: str, mt: float, rep: int, samples: int) -> list[tuple[str, str
         )
     )
     return rows
+
+
+def _compiled(name, model, newton, xb, vb, ref, ref_ok, t_numpy, mt, rep) -> list[tuple[str, str, str, str, str]]:
+    """The rows of the compiled batch loop (Numba): its compile time, and F_h at B samples
+    through it against Euler (the same NumPy Euler, measured again in the same rounds)."""
+    samples = xb.shape[0]
+    target = f"{name}: batched F_h (Newton, compiled with Numba), B = {samples}, ≤ 3× Euler"
+    if not jit.available():
+        return [(target, "Numba not available (pip install 'flatdisc[numba]'; FLATDISC_NO_NUMBA unset)", "", "", "—")]
+    _log(f"{name}: compiling the batch loop (Numba)")
+    fn = newton_jit.compiled(newton)
+    if fn is None:
+        return [(target, f"not compiled: {newton_jit.failure(newton)}", "", "", "not met")]
+    out, ok = newton.batch(xb, vb)  # through the hook: the compiled loop from now on
+    scale = 1 + np.abs(ref)
+    assert np.array_equal(ok, ref_ok) and np.all(np.abs(out - ref) <= 1e-12 * scale), "compiled ≠ NumPy batch"
+    _log(f"{name}: batch of {samples} (compiled)")
+    euler = model.euler()
+    t = compare(
+        {"F_h": lambda: model.step_masked(xb, vb), "euler": lambda: euler.step_masked(xb, vb)},
+        min_time=mt,
+        repeat=max(3, rep // 2),
+    )
+    r = t["F_h"] / t["euler"]
+    return [
+        (
+            target,
+            f"{t['F_h'] * 1e3:.1f} ms",
+            f"Euler {t['euler'] * 1e3:.1f} ms",
+            f"{r:.2f}",
+            "met" if r <= 3.0 else "not met",
+        ),
+        (
+            f"{name}: compiling the batch loop (Numba, once per kernel), info",
+            f"{fn.compile_s:.2f} s",
+            f"NumPy batch {t_numpy * 1e3:.1f} ms (B = {samples})",
+            f"{fn.compile_s / t_numpy:.0f} NumPy batches; pays after "
+            f"{fn.compile_s / max(t_numpy - t['F_h'], 1e-12):.0f} batches",
+            "—",
+        ),
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:

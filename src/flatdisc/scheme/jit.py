@@ -35,11 +35,20 @@ def available() -> bool:
     return _numba() is not None
 
 
-def njit_source(src: str, names: list[str], *, filename: str = "<flatdisc-jit>", **options: Any) -> dict[str, Callable]:
+def njit_source(
+    src: str,
+    names: list[str],
+    *,
+    filename: str = "<flatdisc-jit>",
+    signatures: dict[str, Any] | None = None,
+    **options: Any,
+) -> dict[str, Callable]:
     """The functions ``names`` defined by generated source ``src`` (our own, printed from
     SymPy expressions or fixed control flow; never user text), each compiled with
     ``numba.njit(**options)`` in definition order, so that later functions call the
-    compiled earlier ones. Raises RuntimeError when Numba is not available."""
+    compiled earlier ones. ``signatures`` (optional) maps a name to a Numba signature
+    (a string of Numba's type names, e.g. ``"void(float64[:, ::1])"``): that function is
+    compiled now, for that signature only. Raises RuntimeError when Numba is not available."""
     numba = _numba()
     if numba is None:
         raise RuntimeError("Numba is not available (pip install 'flatdisc[numba]', and FLATDISC_NO_NUMBA unset)")
@@ -47,5 +56,7 @@ def njit_source(src: str, names: list[str], *, filename: str = "<flatdisc-jit>",
     exec(compile(src, filename, "exec"), namespace)  # our own generated code
     out: dict[str, Callable] = {}
     for name in names:
-        out[name] = namespace[name] = numba.njit(**options)(namespace[name])
+        sig = (signatures or {}).get(name)
+        jitted = numba.njit(**options) if sig is None else numba.njit(sig, **options)
+        out[name] = namespace[name] = jitted(namespace[name])
     return out

@@ -577,6 +577,10 @@ class NewtonKernel:
         N = Xs.shape[0]
         out = np.empty((N, n))
         ok = np.empty(N, dtype=bool)
+        from . import newton_jit  # the compiled loop (Numba, when installed and worth compiling)
+
+        if newton_jit.run(self, Xs, Vs, out, ok):
+            return out.reshape(batch + (n,)), ok.reshape(batch)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             for s in range(0, N, self.chunk):  # chunks: the working columns stay in cache
                 e = min(N, s + self.chunk)
