@@ -34,12 +34,19 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; for a command line naming a command (its first argument that is not an
+    option), with that command's subparser alone: the other command modules (and what
+    they import) are not loaded. Anything else (``--help``, a misspelt command) gets all."""
     parser = _Parser(prog="flatdisc", description="Flatness-preserving discretization of flat systems.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and numerical warnings")
     parser.add_argument("--version", action="version", version=f"flatdisc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in COMMANDS:
+    words = list(sys.argv[1:] if argv is None else argv)
+    first = next((w for w in words if not w.startswith("-")), None)
+    helping = first is not None and {"-h", "--help"} & set(words[: words.index(first)])
+    wanted = (first,) if first in COMMANDS and not helping else COMMANDS
+    for name in wanted:
         importlib.import_module(f".commands.{name}", __package__).register(sub)
     return parser
 
@@ -150,7 +157,7 @@ def _main(argv: Sequence[str] | None) -> int:
         print(f"flatdisc {__version__}")
         return 0
     try:
-        args = _parser().parse_args(argv)
+        args = _parser(argv).parse_args(argv)
     except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
         return int(exc.code or 0)
     if sys.stdout is None:  # started with descriptor 1 closed (`flatdisc … >&-`)

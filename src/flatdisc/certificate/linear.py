@@ -70,6 +70,8 @@ class FlatStructure:
     ``N`` (m × n) the rows q_i A^{κ_i}.
     """
 
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
+
     kappa: tuple[int, ...]
     L: np.ndarray
     T: np.ndarray

@@ -8,7 +8,6 @@ from pathlib import Path
 
 from .. import api
 from ..io.files import atomic_write_text
-from ..io.toml_splice import replace_table
 from .options import output_file
 
 
@@ -38,6 +37,8 @@ def run(args: argparse.Namespace) -> int:
             f"Derived by `flatdisc derive` from {Path(args.config).name}: flat outputs {', '.join(report['flat_outputs'])}",
             f"chains {tuple(d.chains)}, {d.prolongations} compensator state(s); certificate verified",
         )
+        from ..io.toml_splice import replace_table  # SymPy's printer: not at start-up
+
         text = replace_table(
             Path(args.config).read_text(encoding="utf-8"),
             "linearization",

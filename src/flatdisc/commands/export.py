@@ -6,11 +6,18 @@ import argparse
 from pathlib import Path
 
 from .. import api
-from ..api._export import build
 from ..examples_path import bundled_example
 from .options import output_folder
 
-__all__ = ["build", "register", "run"]
+__all__ = ["register", "run"]  # and ``build`` (the exporter's, on first use)
+
+
+def __getattr__(name: str):
+    if name == "build":  # the exporter's build step, imported when used (not at start-up)
+        from ..api._export import build
+
+        return build
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -14,7 +14,6 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from ..config.reader import real_text
 from ..errors import OutputError
 from ..io.files import require_regular_target
 
@@ -41,6 +40,8 @@ def real(minimum: float | None = None) -> Callable[[str], float]:
     """A type function for a finite real number ≥ minimum (no bound when None)."""
 
     def parse(text: str) -> float:
+        from ..config.reader import real_text  # the config reader: not at start-up
+
         try:
             value = real_text(text)
         except ValueError as exc:

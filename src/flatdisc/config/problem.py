@@ -11,21 +11,8 @@ from ..control.spec import ControllerSpec
 from ..maps import DiscretizationMap
 from ..model.system import Certificate, ContinuousSystem
 from ..planning.spec import PlanSpec
+from ..simulation.spec import SimulationSpec
 from .uncertainty import UncertaintySpec
-
-
-@dataclass(frozen=True)
-class SimulationSpec:
-    horizon: float
-    initial_state: tuple[float, ...]
-    initial_compensator: tuple[float, ...]
-    reset_every: int
-    method: str = "RK45"  # the solve_ivp method (the plant, or the reference of an RK4 plant)
-    rtol: float = 1e-10
-    atol: float = 1e-12
-    #: "solve_ivp" (default), or "rk4": fixed-step RK4, ``substeps`` per interval (plant.method = "rk4")
-    integrator: str = "solve_ivp"
-    substeps: int = 16
 
 
 @dataclass(frozen=True)

@@ -17,16 +17,18 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import sympy as sp
 
 from ..certificate.linear import FlatStructure
 from ..errors import ConfigError
+from ..lazy_import import sympy as sp
 from ..scheme.linear_scheme import LinearScheme
 
 
 @dataclass(frozen=True)
 class DiscreteReference:
     """Samples k = 0..N: times t, references φ*(kh) (N+1, m), z* (N+1, n), v* (N, m)."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     t: np.ndarray
     flat: np.ndarray

@@ -65,6 +65,8 @@ class DiscretizationMap(ABC):
     least first order.
     """
 
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
+
     name: str = "map"
     order: float = 1
 

@@ -20,10 +20,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import sympy as sp
 
 from ..errors import ExpressionTypeError, MapError
-from ..model.expressions import as_expr
+from ..lazy_import import sympy as sp
 from .base import DiscretizationMap
 
 
@@ -84,6 +83,8 @@ class Custom(DiscretizationMap):
         cls, d1: sp.Expr, d2: sp.Expr, q: sp.Symbol, w: sp.Symbol, n: int, *, source: str = "custom map"
     ) -> Custom:
         """The scalar map (d1, d2)(q, w) applied to each of n components."""
+        from ..model.expressions import as_expr  # the parser: only where a map is built from text
+
         d1, d2 = as_expr(d1), as_expr(d2)
         (q,), (w,) = _symbols([q], "q"), _symbols([w], "w")
         qs = sp.symbols(f"q1:{n + 1}", real=True)
@@ -115,6 +116,8 @@ class Custom(DiscretizationMap):
 def _expressions(values: Sequence[sp.Expr], what: str) -> list[sp.Expr]:
     """The components of ``d1``/``d2`` as SymPy expressions; a str (or a sequence of str)
     is an :class:`ExpressionTypeError`, never sympified."""
+    from ..model.expressions import as_expr
+
     return [as_expr(e) for e in _items(values, what, "expressions")]
 
 

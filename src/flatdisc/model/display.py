@@ -15,9 +15,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from decimal import Decimal, localcontext
 
-import sympy as sp
+from ..lazy_import import sympy as sp
 
-Parameters = Mapping[sp.Symbol, float | None]
+Parameters = Mapping["sp.Symbol", float | None]
 
 
 def numeric_values(parameters: Parameters) -> dict[sp.Symbol, sp.Rational]:

@@ -27,9 +27,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import sympy as sp
 
 from ..errors import ConfigError
+from ..lazy_import import sympy as sp
 
 #: kind → (ambient dimension k, manifold dimension d)
 KINDS: dict[str, tuple[int, int]] = {"SO3": (9, 3), "S1": (2, 1), "S2": (3, 2), "S3": (4, 3)}
@@ -54,6 +54,8 @@ def cayley(s: Sequence) -> sp.Matrix:
 @dataclass(frozen=True)
 class Manifold:
     """A block of ambient states constrained to SO(3), S¹, S² or S³ (see the module docstring)."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     kind: str
     states: tuple[sp.Symbol, ...]
@@ -240,6 +242,8 @@ class StateSpace:
     system and R for every other entry of ξ. Its dimension d = N − Σ (k − d_b). The
     tangent coordinates η ∈ Rᵈ follow the order of ξ: a Euclidean entry is one
     coordinate, a block contributes its d_b coordinates where its first state stands."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     def __init__(self, xi: Sequence[sp.Symbol], manifolds: Sequence[Manifold]) -> None:
         self.xi = tuple(xi)

@@ -11,10 +11,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-import sympy as sp
-
 from ..errors import ConfigError, ExpressionTypeError
-from .expressions import as_expr, name_problem
+from ..lazy_import import sympy as sp
 from .manifold import Manifold, manifold_dimension
 
 
@@ -218,6 +216,8 @@ def _symbol_tuple(values: object, what: str) -> tuple[sp.Symbol, ...]:
 
 
 def _expr_tuple(values: object, what: str) -> tuple[sp.Expr, ...]:
+    from .expressions import as_expr  # the parser, loaded where a system is built
+
     return tuple(as_expr(e) for e in _items(values, what))
 
 
@@ -226,6 +226,8 @@ def symbols(names: Sequence[str], **assumptions: bool) -> tuple[sp.Symbol, ...]:
     identifiers (a single ``str`` is an :class:`ExpressionTypeError`: write ``["x1", "x2"]``),
     the names a config may declare (:func:`~flatdisc.model.expressions.name_problem`: ASCII,
     no keyword, no ``E``, ``I``, ``pi``, function name, …)."""
+    from .expressions import name_problem
+
     if isinstance(names, str) or not all(isinstance(n, str) and n.isidentifier() for n in _items(names, "symbols")):
         raise ExpressionTypeError(f"symbols: expected a list of identifiers, got {names!r:.80}")
     for n in names:

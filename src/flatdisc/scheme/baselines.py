@@ -80,6 +80,8 @@ class ExplicitScheme(ABC):
 class EulerScheme(ExplicitScheme):
     """ξ⁺ = ξ + h F(ξ, v)."""
 
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
+
     name = "euler"
     label = "Euler"
     order = 1
@@ -90,6 +92,8 @@ class EulerScheme(ExplicitScheme):
 
 class RK4Scheme(ExplicitScheme):
     """Classical fourth-order Runge–Kutta with v held over the step."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     name = "rk4"
     label = "RK4"

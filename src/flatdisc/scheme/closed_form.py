@@ -20,8 +20,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import sympy as sp
-
+from ..lazy_import import sympy as sp
 from .tolerances import ROUND_TRIP_TOL
 
 MAX_BRANCHES = 16
@@ -30,6 +29,8 @@ MAX_BRANCHES = 16
 @dataclass(frozen=True)
 class Guard:
     """A condition of the closed form's domain: ``expr`` ≥ 0 or ``expr`` ≠ 0."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     expr: sp.Expr
     kind: str  # "nonnegative" (a discriminant) | "nonzero" (a denominator)
@@ -49,6 +50,8 @@ class ClosedForm:
     cancellation-free form chosen per evaluation, a ``Piecewise`` on the sign of b), which
     the guards refer to. Empty ``evaluation`` means ``solution`` serves both.
     """
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     solution: tuple[sp.Expr, ...]
     guards: tuple[Guard, ...]

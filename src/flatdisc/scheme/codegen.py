@@ -19,39 +19,45 @@ each argument vector and any leading axes as a batch, and returns (…, k).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator, Sequence
+from functools import cache
+from typing import Any
 
 import numpy as np
-import sympy as sp
-from sympy.codegen.rewriting import create_expand_pow_optimization
-from sympy.printing.numpy import NumPyPrinter
-from sympy.printing.precedence import PRECEDENCE
-from sympy.printing.pycode import PythonCodePrinter
 
 from ..errors import InputError
+from ..generated import NAMESPACE, compile_functions  # noqa: F401 - NAMESPACE is part of this module's interface
+from ..lazy_import import sympy as sp  # the printing side only: compiled functions run without SymPy
 
 MAX_PRODUCT_POWER = 16  # x**k for integer 2 ≤ |k| ≤ this is written as a product
 SCALAR_ERRORS = (ValueError, ZeroDivisionError, OverflowError, TypeError)
 
-_EXPAND_POW = create_expand_pow_optimization(MAX_PRODUCT_POWER)
 
+@cache
+def _printing() -> tuple[Any, type]:
+    """SymPy's power rewrite and the :class:`_Product` class (built on first use, so that
+    importing this module does not import SymPy)."""
+    from sympy.codegen.rewriting import create_expand_pow_optimization
+    from sympy.printing.precedence import PRECEDENCE
 
-class _Product(sp.UnevaluatedExpr):
-    """SymPy's ``UnevaluatedExpr`` of a product x·x·…·x, declared commutative like its
-    factors, so that the printers write x⁻² as a denominator, ``v/(x*x)``, rather than as
-    the slower ``v*(x*x)**(-1)``. Its precedence is below that of a sum, so it is
-    parenthesized wherever it is an operand: SymPy's Mul printer compares the precedence
-    of a denominator with that of the whole product, which is a sum's for a negative one
-    (``-v/x**3`` would otherwise read ``-v/x*x*x``)."""
+    class _Product(sp.UnevaluatedExpr):
+        """SymPy's ``UnevaluatedExpr`` of a product x·x·…·x, declared commutative like its
+        factors, so that the printers write x⁻² as a denominator, ``v/(x*x)``, rather than as
+        the slower ``v*(x*x)**(-1)``. Its precedence is below that of a sum, so it is
+        parenthesized wherever it is an operand: SymPy's Mul printer compares the precedence
+        of a denominator with that of the whole product, which is a sum's for a negative one
+        (``-v/x**3`` would otherwise read ``-v/x*x*x``)."""
 
-    is_commutative = True
-    precedence = PRECEDENCE["Add"] - 1
+        is_commutative = True
+        precedence = PRECEDENCE["Add"] - 1
+
+    return create_expand_pow_optimization(MAX_PRODUCT_POWER), _Product
 
 
 def _powers_as_products(e: sp.Expr) -> sp.Expr:
-    e = _EXPAND_POW(e)
-    return e.replace(lambda a: type(a) is sp.UnevaluatedExpr, lambda a: _Product(a.args[0]))
+    expand_pow, product = _printing()
+    e = expand_pow(e)
+    return e.replace(lambda a: type(a) is sp.UnevaluatedExpr, lambda a: product(a.args[0]))
 
 
 def _is_compound_power(e: sp.Basic) -> bool:
@@ -98,26 +104,29 @@ class FloatRepr:
         return repr(float(expr))
 
 
-class _NumPy(FloatRepr, NumPyPrinter):
-    pass
+class _Printers:
+    """``PRINTERS[backend]``: SymPy's NumPy and Python code printers with :class:`FloatRepr`
+    (the classes are made on first use: importing this module does not import SymPy)."""
+
+    @staticmethod
+    @cache
+    def _classes() -> dict[str, type]:
+        from sympy.printing.numpy import NumPyPrinter
+        from sympy.printing.pycode import PythonCodePrinter
+
+        class _NumPy(FloatRepr, NumPyPrinter):
+            pass
+
+        class _Math(FloatRepr, PythonCodePrinter):
+            pass
+
+        return {"numpy": _NumPy, "math": _Math}
+
+    def __getitem__(self, backend: str) -> type:
+        return self._classes()[backend]
 
 
-class _Math(FloatRepr, PythonCodePrinter):
-    pass
-
-
-PRINTERS = {"numpy": _NumPy, "math": _Math}
-NAMESPACE = {"numpy": np, "math": math, "nan": math.nan, "inf": math.inf}
-
-
-def compile_functions(src: str, filename: str) -> dict[str, object]:
-    """The functions defined by generated source ``src`` (with :data:`NAMESPACE`), by
-    name. Only for our own source, printed by :data:`PRINTERS` from SymPy expressions
-    whose symbols are all safe local names (as :meth:`Program.assign` ensures), plus
-    fixed control flow (:class:`flatdisc.scheme.kernel.NewtonKernel`)."""
-    namespace = dict(NAMESPACE)
-    exec(compile(src, filename, "exec"), namespace)  # our own generated code
-    return namespace
+PRINTERS = _Printers()
 
 
 class Program:
@@ -180,16 +189,13 @@ class Program:
         return "\n".join(lines) + "\n"
 
     def compile(self, backend: str, outputs: Sequence[str]):
-        src = self.source(backend, outputs)
-        namespace = dict(NAMESPACE)
-        exec(compile(src, f"<flatdisc-{self.name}-{backend}>", "exec"), namespace)  # our own generated code
-        fn = namespace[self.name]
-        fn.source = src
-        return fn
+        return compile_functions(self.source(backend, outputs), f"<flatdisc-{self.name}-{backend}>")[self.name]
 
 
 class VectorFunction:
     """(a₁, …, a_p) ↦ (e₁, …, e_k), each aᵢ of shape (…, len(argsᵢ)), result (…, k)."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     def __init__(self, args: Sequence[Sequence[sp.Symbol]], exprs: Sequence[sp.Expr], *, name: str = "f") -> None:
         self.arg_sizes = tuple(len(a) for a in args)

@@ -11,16 +11,19 @@ compiled once per (A_h, B_h) and kept here (:meth:`Coordinates.kernel`).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-import sympy as sp
 
-from ..certificate.verify import VerifiedCertificate
 from ..errors import ConfigError
+from ..lazy_import import sympy as sp
 from ..model.manifold import StateSpace
 from .codegen import VectorFunction
 from .inverse import PhiInverse, given_closed_form, solve_closed_form
 from .kernel import StepKernel
+
+if TYPE_CHECKING:
+    from ..certificate.verify import VerifiedCertificate
 
 INVERSE_METHODS = ("auto", "closed-form", "newton")
 
@@ -43,6 +46,8 @@ def full_operating_point(vc: VerifiedCertificate, point: Sequence[float] | None)
 class Coordinates:
     """Φ, DΦ, Φ⁻¹ and L·Φ of a verified certificate (parameters substituted), compiled;
     build it with :meth:`compile`."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     def __init__(
         self,

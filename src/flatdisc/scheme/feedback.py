@@ -7,21 +7,26 @@ non-finite value is a chart exit (:attr:`ChartExit.FEEDBACK_SINGULAR`,
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import sympy as sp
 
-from ..certificate.verify import VerifiedCertificate
 from ..chart_exit import ChartExit, codes
 from ..errors import ChartError
+from ..lazy_import import sympy as sp
 from .codegen import VectorFunction
 from .tolerances import DENOMINATOR_MIN
+
+if TYPE_CHECKING:
+    from ..certificate.verify import VerifiedCertificate
 
 _NOT_FINITE = "the feedback ψ is not finite"
 
 
 class Feedback:
     """u = ψ(ξ, v) with the non-constant denominators of ψ (parameters substituted)."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     def __init__(self, vc: VerifiedCertificate) -> None:
         values = vc.system.parameter_values()

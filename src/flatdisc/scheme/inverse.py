@@ -21,10 +21,10 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import sympy as sp
 
 from ..chart_exit import ChartExit, codes
 from ..errors import ChartError
+from ..lazy_import import sympy as sp
 from ..model.manifold import StateSpace
 from .closed_form import MAX_BRANCHES, ClosedForm, Guard, given_closed_form, quadratic_root, solve_closed_form
 from .codegen import VectorFunction
@@ -106,6 +106,8 @@ def _regular_inverse(Jl: list[float] | None, n: int) -> np.ndarray | None:
 
 class PhiInverse:
     """ξ = Φ⁻¹(z), closed form (with guards) or damped Newton from a guess."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     def __init__(
         self,

@@ -11,9 +11,9 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
-import sympy as sp
 
 from ..errors import InputError
+from ..lazy_import import sympy as sp
 from .codegen import PRINTERS, Program, compile_functions, straight_line
 from .tolerances import (
     ARMIJO,
@@ -74,6 +74,8 @@ class StepKernel:
     whole Newton step is :attr:`newton` (a :class:`NewtonKernel`, None where it cannot be
     built).
     """
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     def __init__(self, coords: Coordinates, A_h: np.ndarray, B_h: np.ndarray, v: Sequence[sp.Symbol]) -> None:
         xi, v = list(coords.xi), list(v)
@@ -324,6 +326,8 @@ class NewtonKernel:
     of accepted samples equal PhiInverse's to rounding (the elimination and the order of
     the sums of DΦ⁻¹r differ from LAPACK's).
     """
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     chunk = 8192  # samples per batched iteration (independent samples: results do not depend on it)
 

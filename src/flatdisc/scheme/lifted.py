@@ -18,14 +18,13 @@ the linear pair (A_h, B_h) the controller plans with.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import sympy as sp
 
-from ..certificate.verify import VerifiedCertificate
 from ..chart_exit import ChartExit, codes
 from ..errors import ChartError, ConfigError
+from ..lazy_import import sympy as sp
 from ..maps.base import DiscretizationMap
 from .base import Scheme
 from .baselines import EulerScheme, RK4Scheme
@@ -35,6 +34,9 @@ from .feedback import Feedback
 from .inverse import PhiInverse
 from .kernel import StepKernel
 from .linear_scheme import LinearScheme, discretize_linear
+
+if TYPE_CHECKING:
+    from ..certificate.verify import VerifiedCertificate
 
 __all__ = [
     "DiscreteModel",
@@ -51,6 +53,8 @@ class LiftedScheme:
     ``inverse`` the coordinates' Φ⁻¹. The fused kernel comes from
     :meth:`Coordinates.kernel` (compiled once per pair).
     """
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     name = "flat"
 
@@ -174,6 +178,9 @@ class DiscreteModel:
     it with :func:`discretize`; :meth:`with_scheme` and :meth:`with_baseline` give models
     that share the compiled coordinates and feedback.
     """
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
+    _cache_drop = ("certificate",)  # the symbolic certificate: rebuilt from the config when asked for
 
     def __init__(
         self,

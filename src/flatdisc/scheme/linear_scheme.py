@@ -17,16 +17,18 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import sympy as sp
 
 from ..certificate.linear import FlatStructure, flat_structure
 from ..errors import ConfigError, FlatnessError
+from ..lazy_import import sympy as sp
 from ..maps.base import DiscretizationMap
 
 
 @dataclass(frozen=True)
 class LinearScheme:
     """A_h, B_h of a map for step h, with the discrete flat structure of (A_h, B_h)."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     A: np.ndarray
     B: np.ndarray

@@ -12,18 +12,22 @@ Samples whose state becomes non-finite or exceeds :data:`BLOW_UP` are flagged, n
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from ..errors import ConfigError, PlantError
-from ..model.system import ContinuousSystem
 from ..scheme.codegen import VectorFunction
 from .plant import BLOW_UP
+
+if TYPE_CHECKING:
+    from ..model.system import ContinuousSystem
 
 
 class BatchedPlant:
     """x' = f(x, u) with parameters substituted, generated once for batches (…, n)."""
+
+    _cacheable = True  # its numerics are stored in the on-disk cache (flatdisc.io.cache)
 
     method = "rk4"
 

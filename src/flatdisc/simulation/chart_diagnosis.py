@@ -15,10 +15,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
-import sympy as sp
 
 from ..errors import ChartError, ConfigError, InverseError
+from ..lazy_import import sympy as sp
 from ..scheme.lifted import DiscreteModel
 
 AT_BOUNDARY = 1e-6  # |b_j| ≤ AT_BOUNDARY · max(1, Σ|terms of b_j|): the point is on the boundary b_j = 0
@@ -101,6 +100,8 @@ def _closest_preimage(model: DiscreteModel, w: np.ndarray, guess: np.ndarray) ->
 
     try:
         with np.errstate(all="ignore"):
+            import scipy.optimize  # only to explain a failed Φ⁻¹
+
             sol = scipy.optimize.least_squares(f, guess, xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=400)
         x = sol.x
         res = float(np.abs(model.phi(x) - w).max())

@@ -6,16 +6,19 @@ or with a fixed-step classical RK4 through the generated vector field (:class:`R
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import sympy as sp
 from scipy.integrate import solve_ivp
 
 from ..errors import ConfigError, PlantError
-from ..model.system import ContinuousSystem
+from ..lazy_import import sympy as sp
 from ..scheme.codegen import SCALAR_ERRORS, Program
+
+if TYPE_CHECKING:
+    from ..model.system import ContinuousSystem
 
 BLOW_UP = 1e8
 _ONE_OK = np.ones(1, dtype=bool)  # ``ok`` of a batch of one sample that advanced (read-only)
@@ -24,6 +27,8 @@ _ONE_OK.setflags(write=False)
 
 class Plant:
     """x' = f(x, u) with parameters substituted; ``advance`` integrates one interval."""
+
+    _cacheable = True  # the generated vector field and the settings (flatdisc.io.cache)
 
     def __init__(self, system: ContinuousSystem, *, method: str = "RK45", rtol: float = 1e-10, atol: float = 1e-12):
         values = system.parameter_values()
@@ -111,6 +116,8 @@ class RK4Plant:
     ``solve_ivp`` on chosen intervals of a run."""
 
     method = "rk4"
+    _cacheable = True  # the generated vector field, the settings and the reference plant (flatdisc.io.cache)
+    _cache_drop = ("system",)
 
     def __init__(self, system: ContinuousSystem, *, substeps: int = 16) -> None:
         from .batched_plant import BatchedPlant  # imports this module's BLOW_UP
@@ -122,6 +129,8 @@ class RK4Plant:
         self.n, self.substeps = system.n, int(substeps)
         self._scalar = self.batched.f._scalar  # the vector field on floats (None: NumPy only)
         self._interval = _fused_interval(system, self.batched.f.exprs) if self._scalar is not None else None
+        # the solve_ivp reference of :meth:`accuracy_check`, generated here (not from the system later)
+        self._reference = Plant(system, method=CHECK_SOLVER, rtol=CHECK_RTOL, atol=CHECK_ATOL)
 
     def info(self, h: float) -> dict:
         """The integrator's settings, as the sweep and ``summary.json`` report them."""
@@ -189,7 +198,7 @@ class RK4Plant:
         for k in intervals:
             k = int(k)
             row: dict[str, Any] = {"interval": k, "t0": k * h, "t1": (k + 1) * h}
-            ref_plant = Plant(self.system, method=CHECK_SOLVER, rtol=CHECK_RTOL, atol=CHECK_ATOL)
+            ref_plant = copy.copy(self._reference)  # each interval from a cold start (no step-size warm start)
             try:
                 ref = ref_plant.advance(np.asarray(x_plant[k], dtype=float), u[k], k * h, (k + 1) * h)
             except PlantError as exc:
