@@ -14,6 +14,16 @@ from flatdisc.cli import bundled_example, main
 from flatdisc.config import from_dict
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _no_run_cache():
+    """The suite runs without `flatdisc run`'s on-disk cache (tests that patch the symbolic
+    side must reach it); the cache's own tests switch it on with a folder of their own."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("FLATDISC_NO_CACHE", "1")
+    yield
+    mp.undo()
+
+
 @pytest.fixture
 def cli(capsys) -> Callable[..., tuple[int, str, str]]:
     """``cli("run", "--json", …)``: run ``flatdisc`` in-process; (exit code, stdout, stderr)."""

@@ -106,7 +106,7 @@ def test_run_figure_title_and_one_axis_per_unit_group(seed_problem, monkeypatch,
     resets = [line for line in panel_b.lines if line.get_label() == "model reset"]
     assert len(resets) == 1 and len(exp.result.resets) > 0
 
-    monkeypatch.setattr(experiment, "figure_png", capture_title)
+    monkeypatch.setattr(run_fig, "figure_png", capture_title)  # write_outputs imports it when drawing
     experiment.write_outputs(exp, tmp_path)
     assert not _repr_like(captured["title"]) and "every 0" not in captured["title"]
 

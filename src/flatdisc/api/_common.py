@@ -7,19 +7,23 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO, Union
 
-from ..config import Problem, load
 from ..errors import ConfigError
 from ..examples_path import bundled_example
 
-Config = str | os.PathLike[str] | Problem
+if TYPE_CHECKING:
+    from ..config import Problem
+
+Config = Union[str, os.PathLike, "Problem"]  # noqa: UP007 - "Problem" is imported only when used
 """A config file (path) or a problem already loaded with :func:`flatdisc.load`."""
 
 
 def as_problem(config: Config | None, *, default_seed: bool = False) -> Problem:
     """The problem of ``config``: loaded when it is a path (``None``: the bundled seed
     example where the command has that default), as is when it is a :class:`Problem`."""
+    from ..config import Problem, load  # not on import: a run from the cache never loads a config
+
     if isinstance(config, Problem):
         return config
     if config is None:

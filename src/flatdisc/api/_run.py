@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -10,9 +9,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import TrackingError
-from ..maps.names import scheme_name
-from ..studies.experiment import Experiment, figure_labels, run_experiment, summary, trajectory_table, write_outputs
-from ._common import Config, as_problem, head, held_inputs, short, time_response
+from ..studies.experiment import Experiment, figure_labels, summary, trajectory_table, write_outputs
+from ._common import Config, head, held_inputs, short, time_response
 
 if TYPE_CHECKING:
     from control import TimeResponseData
@@ -42,19 +40,25 @@ class RunResult:
     """
 
     experiment: Experiment
+    #: how the on-disk cache served this run: "hit (ENTRY)", "miss, stored (ENTRY)", "miss, not stored: …", or "off"
+    cache: str = "off"
 
     # -- the pieces -------------------------------------------------------------------
     @property
     def problem(self):
+        """The loaded config (for a run from the cache: loaded now)."""
         return self.experiment.problem
 
     @property
     def certificate(self):
+        """The verified certificate (for a run from the cache: verified now)."""
         return self.experiment.certificate
 
     @property
     def model(self):
-        return self.experiment.model
+        """The discrete model, with its symbolic certificate (for a run from the cache: built
+        again from the config; its numerics are those the run used)."""
+        return self.experiment.full_setup().model
 
     @property
     def K(self) -> np.ndarray:
@@ -91,7 +95,7 @@ class RunResult:
     @property
     def inputs(self) -> np.ndarray:
         r = self.closed_loop
-        return held_inputs(r.u, len(r.t), r.u.shape[1] if r.u.ndim == 2 else self.problem.system.m)
+        return held_inputs(r.u, len(r.t), r.u.shape[1] if r.u.ndim == 2 else len(self.experiment.setup.input_names))
 
     @property
     def outputs(self) -> np.ndarray:
@@ -107,12 +111,12 @@ class RunResult:
 
     @property
     def state_labels(self) -> list[str]:
-        p = self.problem
-        return [str(s) for s in (*p.system.states, *p.certificate.compensator_states)]
+        setup = self.experiment.setup
+        return [*setup.state_names, *setup.compensator_names]
 
     @property
     def input_labels(self) -> list[str]:
-        return [str(s) for s in self.problem.system.inputs]
+        return list(self.experiment.setup.input_names)
 
     @property
     def output_labels(self) -> list[str]:
@@ -127,8 +131,8 @@ class RunResult:
             output_labels=self.output_labels,
             state_labels=self.state_labels,
             input_labels=self.input_labels,
-            title=f"{self.problem.name}: flatdisc run",
-            sysname=self.problem.name,
+            title=f"{self.experiment.setup.name}: flatdisc run",
+            sysname=self.experiment.setup.name,
             success=self.complete,
             message=None if self.error is None else str(self.error),
         )
@@ -175,7 +179,7 @@ class RunResult:
 
     def __repr__(self) -> str:
         d = self.to_dict()
-        scheme = f"{scheme_name(self.problem.map)}, inverse {d['scheme']['inverse']}"
+        scheme = f"{self.experiment.setup.scheme_title}, inverse {d['scheme']['inverse']}"
         state = "complete" if d["complete"] else f"INCOMPLETE after {d['steps_completed']} of {d['steps']} steps"
         return head(
             "RunResult",
@@ -203,16 +207,20 @@ def _manifold_repr(d: dict[str, Any]) -> str:
     return f"manifold defect max: F_h steps {num(steps)}, plant {num(plant)}"
 
 
-def run(config: Config | None = None, *, allow_unstable: bool = False, progress: bool = True) -> RunResult:
+def run(
+    config: Config | None = None, *, allow_unstable: bool = False, progress: bool = True, cache: bool = True
+) -> RunResult:
     """Run the tracking experiment of ``config`` (a path, a :class:`Problem`, or None for
     the bundled seed example): verify, discretize, gain, discrete references, the sampled
     loop. Raises :class:`~flatdisc.errors.UnstableGainError` when A_h + B_h K is not Schur
     stable (unless ``allow_unstable``), :class:`~flatdisc.errors.ConfigError` for a config
     without [reference], [controller] or [simulation] or an initial state off the chart.
-    ``progress``: a progress bar on stderr for long loops."""
-    t0 = time.perf_counter()
-    problem = as_problem(config, default_seed=True)
-    load_seconds = time.perf_counter() - t0
-    exp = run_experiment(problem, allow_unstable=allow_unstable, progress=progress)
-    exp.timings = {"load": load_seconds, **exp.timings}
-    return RunResult(exp)
+    ``progress``: a progress bar on stderr for long loops.
+
+    ``cache`` (a config given as a path): what the run derives before its loop is read from
+    the on-disk cache when this config, flatdisc and its dependencies are unchanged, and
+    stored there otherwise (:mod:`flatdisc.io.cache`; ``$FLATDISC_CACHE_DIR``); the results
+    are the same bytes either way. ``RunResult.cache`` says what happened."""
+    from ._run_cache import cached_run
+
+    return cached_run(config, allow_unstable=allow_unstable, progress=progress, cache=cache)

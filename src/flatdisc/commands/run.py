@@ -26,12 +26,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allow-unstable", action="store_true", help="run even if A_h + B_h K is not Schur stable")
     p.add_argument("--no-figure", action="store_true", help="do not draw figure.png (matplotlib is not loaded)")
     p.add_argument("--strict", action="store_true", help="exit 3 (TrackingError) when the tracking does not converge")
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="neither read nor write the on-disk cache of the verified model ($FLATDISC_CACHE_DIR; results are the same)",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     config = args.config if args.config is not None else bundled_example("seed")
-    result = api.run(config, allow_unstable=args.allow_unstable)
+    result = api.run(config, allow_unstable=args.allow_unstable, cache=not getattr(args, "no_cache", False))
     figure = not getattr(args, "no_figure", False)
     with StderrProgress("run") as say:  # a long result takes seconds to write (its figure, its CSV)
         say("writing summary.json, trajectory.csv" + (" and figure.png" if figure else ""))
@@ -40,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         sys.stdout.write(json_text(summ))
     else:
-        print(format_run(summ, args.out, figure=figure))
+        print(format_run(summ, args.out, figure=figure, cache=result.cache))
     if error is not None:
         raise error
     if summ["verdict"] != "converged":
@@ -52,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def format_run(summ: dict, out: Path, *, figure: bool = True) -> str:
+def format_run(summ: dict, out: Path, *, figure: bool = True, cache: str | None = None) -> str:
     from ..studies.experiment import accuracy_line, manifold_line  # the RK4 plant's check against solve_ivp
 
     state = "complete" if summ["complete"] else f"INCOMPLETE after {summ['steps_completed']} of {summ['steps']} steps"
@@ -70,6 +75,7 @@ def format_run(summ: dict, out: Path, *, figure: bool = True) -> str:
             f"  final tracking error |φ(x(T), y[N]) − φ*(T)|: {track}",
             f"  verdict: {summ['verdict']}: {summ['verdict_reason']}",
             *filter(None, [accuracy_line(summ)]),
+            *([f"  cache: {cache}"] if cache and cache != "off" else []),
             "  wrote " + written(out, "summary.json", "trajectory.csv", *(["figure.png"] if figure else [])),
         ]
     )

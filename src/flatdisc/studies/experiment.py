@@ -1,6 +1,8 @@
 """The paper's experiment end to end (seed-paper.tex §V): load and verify, discretize,
-choose the gain, build the discrete references, run the sampled-data loop, and write
-``summary.json``, ``trajectory.csv`` and ``figure.png``."""
+choose the gain, build the discrete references (:func:`build_setup`, the symbolic side:
+its result :class:`RunSetup` is what the on-disk cache stores), run the sampled-data loop
+(:func:`run_setup`, numerics only), and write ``summary.json``, ``trajectory.csv`` and
+``figure.png``. A run served from the cache imports neither SymPy nor the config loader."""
 
 from __future__ import annotations
 
@@ -8,48 +10,114 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import sympy as sp
 
-from ..certificate.verify import VerifiedCertificate, verify
-from ..config import Problem
-from ..control.gain import closed_loop_eigenvalues, require_schur, tracking_gain
-from ..control.reference import DiscreteReference, discrete_reference
+from ..control.gain import require_schur
+from ..control.reference import DiscreteReference
 from ..errors import ConfigError
-from ..figures.labels import block_label, circle_angle, reset_text, zxy_angles
-from ..figures.render import discard_stale, png_or_warning
-from ..figures.run import ManifoldView, figure_png
-from ..figures.text import shorten
+from ..figures.labels import block_label, circle_angle, zxy_angles
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
-from ..maps.names import scheme_name
-from ..model.display import shown_latex, shown_text
 from ..model.manifold import StateSpace
-from ..planning.plan import plan
-from ..scheme.lifted import DiscreteModel, discretize
-from ..simulation.chart_diagnosis import check_initial_state
+from ..scheme.lifted import DiscreteModel
 from ..simulation.closed_loop import ClosedLoopResult, simulate
-from ..simulation.plant import Plant, RK4Plant, check_intervals, make_plant
+from ..simulation.plant import Plant, RK4Plant, check_intervals
+from ..simulation.spec import SimulationSpec
 from ..simulation.verdict import tracking_verdict
-from .plan import plan_reference
+
+if TYPE_CHECKING:
+    from ..certificate.verify import VerifiedCertificate
+    from ..config import Problem
+    from ..figures.run import ManifoldView
+
+
+@dataclass
+class RunSetup:
+    """Everything `flatdisc run` derives from its config before the loop, as values: the
+    compiled model (Φ, DΦ, Φ⁻¹, ψ, the fused F_h step), the plant, the gain K and the
+    eigenvalues of A_h + B_h K, the discrete references, and the names and labels the
+    summary, the trajectory table and the figure print. Built by :func:`build_setup`
+    (verification and code generation) or read back from the on-disk cache
+    (:mod:`flatdisc.io.cache`), without SymPy; ``problem`` is the loaded config (None
+    when read back)."""
+
+    _cacheable = True  # stored whole in the on-disk cache (flatdisc.io.cache)
+    _cache_drop = ("problem",)
+
+    name: str
+    source: str
+    h: float
+    simulation: SimulationSpec
+    steps: int
+    scheme: dict[str, Any]  # the map's parameters and the Φ⁻¹ method (summary.json's "scheme")
+    scheme_title: str  # the map's name, as the figure's title says it
+    model: DiscreteModel
+    plant: Plant | RK4Plant
+    K: np.ndarray
+    eigenvalues: np.ndarray
+    reference: DiscreteReference
+    flat_outputs: list[str]  # φ as text, numeric parameters shown by value
+    state_names: list[str]
+    compensator_names: list[str]
+    input_names: list[str]
+    new_input_names: list[str]
+    labels: dict[str, Any]  # the run figure's title, LaTeX names and units
+    #: manifold models: the plant's state space, its blocks' state names and what each flat output is in the figure
+    space: StateSpace | None = None
+    block_states: list[list[str]] | None = None
+    flat_match: tuple | None = None
+    problem: Problem | None = None
 
 
 @dataclass
 class Experiment:
-    """Everything one run computed."""
+    """Everything one run computed: its :class:`RunSetup` and the closed loop."""
 
-    problem: Problem
-    certificate: VerifiedCertificate
-    model: DiscreteModel
-    K: np.ndarray
-    eigenvalues: np.ndarray
-    reference: DiscreteReference
+    setup: RunSetup
     result: ClosedLoopResult
     timings: dict[str, float] = field(default_factory=dict)
     #: the RK4 plant against solve_ivp on a few intervals (:meth:`RK4Plant.accuracy_check`); None for solve_ivp
     accuracy_check: dict[str, Any] | None = None
+    #: from the on-disk cache: the problem, certificate and symbolic model are rebuilt when asked for
+    cached: bool = False
+    _full: RunSetup | None = field(default=None, repr=False)
+
+    @property
+    def model(self) -> DiscreteModel:
+        return self.setup.model
+
+    @property
+    def K(self) -> np.ndarray:
+        return self.setup.K
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        return self.setup.eigenvalues
+
+    @property
+    def reference(self) -> DiscreteReference:
+        return self.setup.reference
+
+    def full_setup(self) -> RunSetup:
+        """The setup with its symbolic side: this one, or for a run from the cache the setup
+        built again from the config (same numbers; SymPy is imported here)."""
+        if self.setup.problem is not None:
+            return self.setup
+        if self._full is None:
+            from ..config import load
+
+            self._full = build_setup(load(Path(self.setup.source)), allow_unstable=True)
+        return self._full
+
+    @property
+    def problem(self) -> Problem:
+        return self.full_setup().problem
+
+    @property
+    def certificate(self) -> VerifiedCertificate:
+        return self.full_setup().model.certificate
 
 
 def _require(problem: Problem) -> None:
@@ -70,6 +138,10 @@ def prepare(
     problem: Problem, *, allow_unstable: bool = False
 ) -> tuple[VerifiedCertificate, DiscreteModel, np.ndarray, np.ndarray]:
     """Verify, discretize and choose the gain (refusing a gain that is not Schur stable)."""
+    from ..certificate.verify import verify
+    from ..control.gain import closed_loop_eigenvalues, tracking_gain
+    from ..scheme.lifted import discretize
+
     _require(problem)
     sim = problem.simulation
     vc = verify(problem.system, problem.certificate)
@@ -84,6 +156,8 @@ def prepare(
 def problem_plant(problem: Problem) -> Plant | RK4Plant:
     """The plant x' = f(x, u) of ``problem`` integrated as its [simulation] says: solve_ivp
     (method, rtol, atol) or the fixed-step RK4 (``method = "rk4"``, substeps)."""
+    from ..simulation.plant import make_plant
+
     sim = problem.simulation
     if sim.integrator == "rk4":
         return make_plant(problem.system, method="rk4", substeps=sim.substeps)
@@ -101,7 +175,10 @@ def simulate_problem(
 ) -> ClosedLoopResult:
     """The closed loop v = v* + K(z − z*) of :func:`simulate` from the initial plant and
     compensator state of ``problem``'s [simulation], reset as it says."""
-    sim = problem.simulation
+    return _simulate(problem.simulation, model, plant, ref, K, progress)
+
+
+def _simulate(sim: SimulationSpec, model, plant, ref, K, progress) -> ClosedLoopResult:
     return simulate(
         model,
         plant,
@@ -114,15 +191,25 @@ def simulate_problem(
     )
 
 
-def run_experiment(problem: Problem, *, allow_unstable: bool = False, progress: bool = True) -> Experiment:
-    """Run the closed loop described by ``problem``."""
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
+def build_setup(problem: Problem, *, allow_unstable: bool = False) -> RunSetup:
+    """The symbolic side of a run of ``problem``: verify, discretize, the gain (refusing
+    one that is not Schur stable unless ``allow_unstable``), the discrete references (or
+    the [plan]'s), the initial state checked against the chart, the plant, and the names
+    and labels of the outputs. Everything the loop then needs is compiled here (the fused
+    step included), so that the setup runs, and is stored, as it is."""
+    from ..control.reference import discrete_reference
+    from ..figures.labels import reset_text
+    from ..figures.text import shorten
+    from ..maps.names import scheme_name
+    from ..model.display import shown_latex, shown_text
+    from ..planning.plan import plan
+    from ..simulation.chart_diagnosis import check_initial_state
+    from .plan import plan_reference
+
+    lazy_sp = _sympy()
     vc, model, K, eigs = prepare(problem, allow_unstable=allow_unstable)
-    timings["verify_and_build"] = time.perf_counter() - t0
     sim = problem.simulation
     steps = int(round(sim.horizon / problem.h))  # a multiple of h: checked by the loader
-    t1 = time.perf_counter()
     try:
         if problem.reference_plan:  # [reference] plan = true: the [plan] table's plan
             ref = plan_reference(plan(model, problem.plan), model, steps)
@@ -134,25 +221,105 @@ def run_experiment(problem: Problem, *, allow_unstable: bool = False, progress: 
     with np.errstate(all="ignore"):
         v0 = ref.v[0] + K @ (model.phi(xi0) - ref.z[0]) if len(ref.v) else np.zeros(model.n_v)
     check_initial_state(model, xi0, v0, where=f"{problem.source}: [simulation]")
-    plant = problem_plant(problem)
-    bar = Progress(steps, "closed loop") if progress else None
+    if hasattr(model.scheme, "kernel"):
+        model.scheme.kernel()  # the fused step, compiled now (not in the loop): the cache stores it
+    system = problem.system
+    params = system.parameters
+    setup = RunSetup(
+        name=problem.name,
+        source=problem.source,
+        h=problem.h,
+        simulation=sim,
+        steps=steps,
+        scheme={**problem.map.params(), "inverse": model.inverse.method},
+        scheme_title=scheme_name(problem.map),
+        model=model,
+        plant=problem_plant(problem),
+        K=K,
+        eigenvalues=eigs,
+        reference=ref,
+        flat_outputs=[shown_text(e, params) for e in vc.flat_outputs],
+        state_names=[str(s) for s in system.states],
+        compensator_names=[str(s) for s in problem.certificate.compensator_states],
+        input_names=[str(s) for s in system.inputs],
+        new_input_names=[str(s) for s in problem.certificate.new_inputs],
+        labels={
+            "title": f"{shorten(problem.name)}: {scheme_name(problem.map)}, h = {problem.h:g} s, "
+            f"{reset_text(sim.reset_every, problem.h)}",
+            "state_names": [lazy_sp.latex(s) for s in system.states],
+            "input_names": [lazy_sp.latex(s) for s in system.inputs],
+            "flat_names": [shown_latex(e, params) for e in vc.flat_outputs],
+            "state_units": problem.state_units,
+            "input_units": problem.input_units,
+        },
+        problem=problem,
+    )
+    if system.manifolds:
+        setup.space = StateSpace(system.states, system.manifolds)
+        setup.block_states = [[str(q) for q in b.states] for b in setup.space.blocks]
+        setup.flat_match = _flat_match(setup.space, system.states, vc.flat_outputs)
+    return setup
+
+
+def _sympy():
+    import sympy
+
+    return sympy
+
+
+def _flat_match(space: StateSpace, states, flat_outputs) -> tuple:
+    """What each flat output is in the figure's panels: a state, one of the Z-X-Y angles of
+    an SO3 block (roll asin R32, pitch atan2(−R31, R33), yaw atan2(−R12, R22)), the angle
+    atan2(s, c) of an S¹ block, or None (compared as expressions, after expansion)."""
+    sp = _sympy()
+    targets: dict = {s: ("state", i) for i, s in enumerate(states)}
+    for b, blk in enumerate(space.blocks):
+        q = blk.states
+        if blk.kind == "SO3":
+            targets[sp.asin(q[7])] = ("SO3", b, 0)
+            targets[sp.atan2(-q[6], q[8])] = ("SO3", b, 1)
+            targets[sp.atan2(-q[1], q[4])] = ("SO3", b, 2)
+        elif blk.kind == "S1":
+            targets[sp.atan2(q[1], q[0])] = ("S1", b)
+    return tuple(targets.get(sp.expand(e)) for e in flat_outputs)
+
+
+def run_setup(
+    setup: RunSetup, *, allow_unstable: bool = False, progress: bool = True, cached: bool = False
+) -> Experiment:
+    """The closed loop of ``setup`` (numerics only): the gain's Schur test (``allow_unstable``),
+    the sampled-data loop, and the RK4 plant's accuracy check against solve_ivp."""
+    require_schur(setup.eigenvalues, allow_unstable=allow_unstable)
+    timings: dict[str, float] = {}
+    t1 = time.perf_counter()
+    bar = Progress(setup.steps, "closed loop") if progress else None
     try:
-        result = simulate_problem(problem, model, plant, ref, K, progress=bar)
+        result = _simulate(setup.simulation, setup.model, setup.plant, setup.reference, setup.K, bar)
     finally:
         if bar is not None:
             bar.close()
     timings["simulate"] = time.perf_counter() - t1
     check = None
-    if isinstance(plant, RK4Plant):  # the run states its own integration accuracy
+    if isinstance(setup.plant, RK4Plant):  # the run states its own integration accuracy
         t2 = time.perf_counter()
-        check = plant.accuracy_check(result.x_plant, result.u, model.h, check_intervals(result.steps))
+        check = setup.plant.accuracy_check(result.x_plant, result.u, setup.h, check_intervals(result.steps))
         timings["accuracy_check"] = time.perf_counter() - t2
-    return Experiment(problem, vc, model, K, eigs, ref, result, timings, check)
+    return Experiment(setup, result, timings, check, cached=cached)
+
+
+def run_experiment(problem: Problem, *, allow_unstable: bool = False, progress: bool = True) -> Experiment:
+    """Run the closed loop described by ``problem`` (:func:`build_setup`, then :func:`run_setup`)."""
+    t0 = time.perf_counter()
+    setup = build_setup(problem, allow_unstable=allow_unstable)
+    build = time.perf_counter() - t0
+    exp = run_setup(setup, allow_unstable=allow_unstable, progress=progress)
+    exp.timings = {"verify_and_build": build, **exp.timings}
+    return exp
 
 
 def summary(exp: Experiment) -> dict[str, Any]:
     """The figures of merit of a run (the keys of ``summary.json``)."""
-    p, r = exp.problem, exp.result
+    p, r = exp.setup, exp.result
     n_done = len(r.t) - 1
     err = np.abs(r.flat_plant - r.flat_ref)
     track = err[-1]
@@ -165,13 +332,13 @@ def summary(exp: Experiment) -> dict[str, Any]:
         "steps": int(round(p.simulation.horizon / p.h)),
         "steps_completed": r.steps,
         "reset_every": p.simulation.reset_every,
-        "scheme": {**p.map.params(), "inverse": exp.model.inverse.method},
+        "scheme": dict(p.scheme),
         "A_h": exp.model.linear.A_h,
         "B_h": exp.model.linear.B_h,
         "K": exp.K,
         "closed_loop_eigenvalues": [[float(e.real), float(e.imag)] for e in exp.eigenvalues],
         "spectral_radius": float(np.abs(exp.eigenvalues).max()),
-        "flat_outputs": [shown_text(e, exp.problem.system.parameters) for e in exp.certificate.flat_outputs],
+        "flat_outputs": list(p.flat_outputs),
         "discrete_flat_output_rows": exp.model.linear.structure.L,
         "flatness_residual_max": float(r.residual.max()) if len(r.residual) else 0.0,
         "relative_error_max": float(r.relative_error.max()),
@@ -195,7 +362,7 @@ def summary(exp: Experiment) -> dict[str, Any]:
             "tracking_error_previous_window_max": [float(c) if np.isfinite(c) else None for c in verdict.previous_max],
         },
     }
-    if p.system.manifolds:  # only manifold models gain the key: the others' summary is unchanged
+    if p.space is not None:  # only manifold models gain the key: the others' summary is unchanged
         out["manifold"] = manifold_summary(exp)
     if r.error is not None:
         out["error"] = {
@@ -210,8 +377,7 @@ def summary(exp: Experiment) -> dict[str, Any]:
 
 def state_space(exp: Experiment) -> StateSpace:
     """The plant's state space: x ∈ M with the system's manifold blocks (no compensator)."""
-    system = exp.problem.system
-    return StateSpace(system.states, system.manifolds)
+    return exp.setup.space
 
 
 def _max(values: np.ndarray) -> float | None:
@@ -253,7 +419,9 @@ def manifold_summary(exp: Experiment) -> dict[str, Any]:
         return out
 
     out: dict[str, Any] = {
-        "blocks": [{"kind": b.kind, "states": [str(q) for q in b.states]} for b in space.blocks],
+        "blocks": [
+            {"kind": b.kind, "states": list(q)} for b, q in zip(space.blocks, exp.setup.block_states, strict=True)
+        ],
         "defect": "max over the blocks of ‖RᵀR − I‖_F (SO3) or |‖q‖ − 1| (S1, S2, S3)",
     }
     if has_so3:
@@ -293,13 +461,13 @@ def manifold_line(summ: dict[str, Any]) -> str | None:
 def _plant_summary(exp: Experiment) -> dict[str, Any]:
     """summary.json's ``plant``: the solve_ivp settings, or the RK4 plant's with its
     ``accuracy_check`` against solve_ivp."""
-    sim = exp.problem.simulation
+    sim = exp.setup.simulation
     if sim.integrator != "rk4":
         return {"method": sim.method, "rtol": sim.rtol, "atol": sim.atol}
     return {
         "method": "rk4",
         "substeps": sim.substeps,
-        "dt": exp.problem.h / sim.substeps,
+        "dt": exp.setup.h / sim.substeps,
         "accuracy_check": exp.accuracy_check,
     }
 
@@ -325,11 +493,8 @@ def accuracy_line(summ: dict[str, Any]) -> str | None:
 def trajectory_table(exp: Experiment) -> str:
     """One row per sample k: time, model and plant states, compensator, u, v, z, z*,
     flat outputs and references, relative error; u and v are empty on the last row."""
-    p, r = exp.problem, exp.result
-    xs = [str(s) for s in p.system.states]
-    ys = [str(s) for s in p.certificate.compensator_states]
-    us = [str(s) for s in p.system.inputs]
-    vs = [str(s) for s in p.certificate.new_inputs]
+    p, r = exp.setup, exp.result
+    xs, ys, us, vs = p.state_names, p.compensator_names, p.input_names, p.new_input_names
     nz, m = r.z.shape[1], r.flat_ref.shape[1]
     header = (
         ["k", "t"]
@@ -344,7 +509,7 @@ def trajectory_table(exp: Experiment) -> str:
         + [f"flat{i + 1}_ref" for i in range(m)]
         + ["relative_error", "reset"]
     )
-    extra_header, extra = manifold_columns(exp) if p.system.manifolds else ([], np.zeros((len(r.t), 0)))
+    extra_header, extra = manifold_columns(exp) if p.space is not None else ([], np.zeros((len(r.t), 0)))
     resets = set(r.resets)
     rows = []
     for k in range(len(r.t)):
@@ -370,7 +535,7 @@ def manifold_columns(exp: Experiment) -> tuple[list[str], np.ndarray]:
     cols: list[np.ndarray] = []
     kinds = [b.kind for b in space.blocks]
     for j, (b, idx) in enumerate(zip(space.blocks, space.block_index, strict=True)):
-        name = block_label(b.kind, [str(q) for q in b.states], kinds[:j].count(b.kind), kinds.count(b.kind))
+        name = block_label(b.kind, exp.setup.block_states[j], kinds[:j].count(b.kind), kinds.count(b.kind))
         for who, x in (("model", r.x_model), ("plant", r.x_plant)):
             if b.kind == "SO3":
                 angles = zxy_angles(x[:, idx])
@@ -391,37 +556,18 @@ def manifold_columns(exp: Experiment) -> tuple[list[str], np.ndarray]:
 
 def figure_labels(exp: Experiment) -> dict[str, Any]:
     """The title, names (LaTeX) and units of the run figure of ``exp``."""
-    p = exp.problem
-    labels: dict[str, Any] = {
-        "title": f"{shorten(p.name)}: {scheme_name(p.map)}, h = {p.h:g} s, {reset_text(p.simulation.reset_every, p.h)}",
-        "state_names": [sp.latex(s) for s in p.system.states],
-        "input_names": [sp.latex(s) for s in p.system.inputs],
-        "flat_names": [shown_latex(e, p.system.parameters) for e in exp.certificate.flat_outputs],
-        "state_units": p.state_units,
-        "input_units": p.input_units,
-    }
-    if p.system.manifolds:  # the manifold figure; the others' labels (and figure) are unchanged
+    labels = dict(exp.setup.labels)
+    if exp.setup.space is not None:  # the manifold figure; the others' labels (and figure) are unchanged
         labels["manifold"] = manifold_view(exp)
     return labels
 
 
 def manifold_view(exp: Experiment) -> ManifoldView:
-    """The state space and what each flat output is in the figure's panels: a state, one of
-    the Z-X-Y angles of an SO3 block (roll asin R32, pitch atan2(−R31, R33), yaw
-    atan2(−R12, R22)), the angle atan2(s, c) of an S¹ block, or None (compared as
-    expressions, after expansion)."""
-    space = state_space(exp)
-    targets: dict[sp.Expr, tuple] = {s: ("state", i) for i, s in enumerate(exp.problem.system.states)}
-    for b, blk in enumerate(space.blocks):
-        q = blk.states
-        if blk.kind == "SO3":
-            targets[sp.asin(q[7])] = ("SO3", b, 0)
-            targets[sp.atan2(-q[6], q[8])] = ("SO3", b, 1)
-            targets[sp.atan2(-q[1], q[4])] = ("SO3", b, 2)
-        elif blk.kind == "S1":
-            targets[sp.atan2(q[1], q[0])] = ("S1", b)
-    match = tuple(targets.get(sp.expand(e)) for e in exp.certificate.flat_outputs)
-    return ManifoldView(space, match)
+    """The state space and what each flat output is in the figure's panels (see
+    :func:`_flat_match`)."""
+    from ..figures.run import ManifoldView
+
+    return ManifoldView(exp.setup.space, exp.setup.flat_match)
 
 
 def write_outputs(exp: Experiment, out_dir: Path, *, figure: bool = True) -> dict[str, Any]:
@@ -431,7 +577,12 @@ def write_outputs(exp: Experiment, out_dir: Path, *, figure: bool = True) -> dic
     t0 = time.perf_counter()
     summ = summary(exp)
     # render everything first, then write: an error while rendering leaves no new files
-    png = png_or_warning(lambda: figure_png(exp.result, **figure_labels(exp)), "figure.png") if figure else None
+    png = None
+    if figure:
+        from ..figures.render import png_or_warning
+        from ..figures.run import figure_png
+
+        png = png_or_warning(lambda: figure_png(exp.result, **figure_labels(exp)), "figure.png")
     table = trajectory_table(exp)
     exp.timings["plot"] = time.perf_counter() - t0
     summ["timings_seconds"] = dict(exp.timings)
@@ -439,5 +590,7 @@ def write_outputs(exp: Experiment, out_dir: Path, *, figure: bool = True) -> dic
     drawn = {} if png is None else {"figure.png": png}
     write_files(out_dir, {"trajectory.csv": table, **drawn, "summary.json": text})
     if figure and png is None:  # not drawn: no figure.png of an earlier run beside the new files
+        from ..figures.render import discard_stale
+
         discard_stale(out_dir, "figure.png")
     return summ
