@@ -6,11 +6,11 @@ Every figure against its baseline measured in the same run (processes interleave
 the load of a shared machine falls on both alike; medians of the repeats):
 
 - ``flatdisc --version`` against ``python -c pass`` (target ≤ 3×);
-- ``flatdisc run`` of the bundled seed example, with its figure and with ``--no-figure``,
-  against the hand-written SciPy script of the same loop (``peers/scipy_loop.py``, the
-  peer of ``bench.py``) as a whole process (targets: cache miss ≤ 3.7×, cache hit with the
-  figure ≤ 2.5×, ``--no-figure`` cache hit ≤ 1.0×). flatdisc has no on-disk cache yet: every
-  run is a miss, and the "hit" rows measure that same run against the hit targets;
+- ``flatdisc run`` of the bundled seed example against the hand-written SciPy script of the
+  same loop (``peers/scipy_loop.py``, the peer of ``bench.py``) as a whole process: a cache
+  miss (a fresh, empty cache folder every round: verify, generate, store, run; target ≤ 3.7×),
+  a cache hit with the figure (≤ 2.5×) and with ``--no-figure`` (≤ 1.0×); the outputs of
+  the hit and the miss are compared (same bytes, timings aside);
 - the run figure drawn with its fixed layout against matplotlib's constrained layout, in
   this process (CPU seconds; the issue's prototype measured 0.73×);
 - for information: ``import flatdisc`` now, and the import of what it loaded before its
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -48,14 +49,20 @@ def say(text: str) -> None:
     print(f"[bench_startup] {text}", file=sys.stderr, flush=True)
 
 
-def interleaved(commands: dict[str, tuple[list[str], Path]], repeat: int) -> dict[str, float]:
+#: every process runs as on a user's machine: Python writes and reuses .pyc files (pip compiles
+#: the peer's site-packages at install; a development shell may set PYTHONDONTWRITEBYTECODE)
+ENV = {k: v for k, v in os.environ.items() if k not in ("PYTHONDONTWRITEBYTECODE", "FLATDISC_NO_CACHE")}
+
+
+def interleaved(commands: dict[str, tuple], repeat: int) -> dict[str, float]:
     """Median wall seconds of each process, the commands taking turns ``repeat`` times
-    (one warm-up round first: the file cache, the .pyc files)."""
+    (one warm-up round first: the file cache, the .pyc files). A command is (argv, cwd) or
+    (argv, cwd, env(round)) with the environment of each round."""
     walls: dict[str, list[float]] = {name: [] for name in commands}
     for r in range(repeat + 1):
-        for name, (cmd, cwd) in commands.items():
+        for name, (cmd, cwd, *env) in commands.items():
             t = time.perf_counter()
-            subprocess.run(cmd, cwd=cwd, check=True, capture_output=True)
+            subprocess.run(cmd, cwd=cwd, check=True, capture_output=True, env=env[0](r) if env else ENV)
             if r:
                 walls[name].append(time.perf_counter() - t)
         if r:
@@ -91,6 +98,16 @@ def figure_layouts(repeat: int) -> dict[str, float]:
     return {name: statistics.median(t) for name, t in times.items()}
 
 
+def _same_outputs(a: Path, b: Path) -> str:
+    """Whether two run folders hold the same bytes (summary.json without its timings)."""
+    for name in ("trajectory.csv", "figure.png"):
+        if (a / name).read_bytes() != (b / name).read_bytes():
+            return f"differ ({name})"
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    sa.pop("timings_seconds"), sb.pop("timings_seconds")
+    return "same bytes" if sa == sb else "differ (summary.json)"
+
+
 def verdict(ratio: float, target: float) -> str:
     return "met" if ratio <= target else f"not met ({ratio / target:.2f}× the target)"
 
@@ -115,29 +132,34 @@ def main(argv: list[str] | None = None) -> int:
             small,
         )
         say(f"run processes ({large} rounds)")
+        warm = {**ENV, "FLATDISC_CACHE_DIR": str(tmp / "cache")}  # filled by the warm-up round
+
+        def cold(r: int) -> dict[str, str]:  # an empty cache folder: a miss that stores its entry
+            return {**ENV, "FLATDISC_CACHE_DIR": str(tmp / f"cold-{r}")}
+
         runs = interleaved(
             {
                 "SciPy peer": ([PY, str(HERE / "peers" / "scipy_loop.py")], HERE / "peers"),
-                "run": ([FLATDISC, "run", "--out", str(tmp / "a")], tmp),
-                "run --no-figure": ([FLATDISC, "run", "--no-figure", "--out", str(tmp / "b")], tmp),
+                "run (miss)": ([FLATDISC, "run", "--out", str(tmp / "miss")], tmp, cold),
+                "run (hit)": ([FLATDISC, "run", "--out", str(tmp / "hit")], tmp, lambda r: warm),
+                "run --no-figure (hit)": (
+                    [FLATDISC, "run", "--no-figure", "--out", str(tmp / "b")],
+                    tmp,
+                    lambda r: warm,
+                ),
             },
             large,
         )
+        same = _same_outputs(tmp / "miss", tmp / "hit")
     say(f"figure layouts ({large} rounds, in this process)")
     fig = figure_layouts(large)
 
     peer = runs["SciPy peer"]
     rows = [
         ("`flatdisc --version` ≤ 3× `python -c pass`", start["flatdisc --version"], start["python -c pass"], 3.0, "s"),
-        ("`flatdisc run` cache miss ≤ 3.7× SciPy peer", runs["run"], peer, 3.7, "s"),
-        ("`flatdisc run` cache hit, figure ≤ 2.5× SciPy peer (no cache yet: a miss)", runs["run"], peer, 2.5, "s"),
-        (
-            "`flatdisc run --no-figure` cache hit ≤ 1.0× SciPy peer (no cache yet: a miss)",
-            runs["run --no-figure"],
-            peer,
-            1.0,
-            "s",
-        ),
+        ("`flatdisc run` cache miss ≤ 3.7× SciPy peer", runs["run (miss)"], peer, 3.7, "s"),
+        ("`flatdisc run` cache hit, figure ≤ 2.5× SciPy peer", runs["run (hit)"], peer, 2.5, "s"),
+        ("`flatdisc run --no-figure` cache hit ≤ 1.0× SciPy peer", runs["run --no-figure (hit)"], peer, 1.0, "s"),
         ("run figure: fixed layout ≤ 0.73× constrained (CPU)", fig["fixed"], fig["constrained"], 0.73, "s CPU"),
     ]
     lines = ["| target | measured | baseline (same run) | ratio | met / not met |", "|---|---|---|---|---|"]
@@ -150,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{start['python -c pass']:.3f} s; the imports it made before it was lazy {start['eager imports']:.3f} s "
         f"| {info:.2f}× | |"
     )
+    lines.append(f"| (check) outputs of the hit and the miss | {same} | | | |")
     print("\n".join(lines))
     say(f"done in {time.perf_counter() - t0:.0f} s")
     if args.json is not None:
