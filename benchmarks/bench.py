@@ -207,7 +207,8 @@ def bench_run(quick: bool) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         imp, _ = _wall([PY, "-c", "import flatdisc.cli, flatdisc.studies.experiment"], tmp, repeat)
-        wall, _ = _wall([flatdisc_bin, "run", "--out", str(tmp / "o")], tmp, repeat)
+        # without the on-disk cache: every stage measured (bench_startup.py measures hits and misses)
+        wall, _ = _wall([flatdisc_bin, "run", "--no-cache", "--out", str(tmp / "o")], tmp, repeat)
         timings = json.loads((tmp / "o" / "summary.json").read_text())["timings_seconds"]
         out["flatdisc_run"] = {"wall": wall, "python_start_and_import": imp, **timings}
         out["flatdisc_run"]["other"] = wall - imp - sum(timings.values())
@@ -366,7 +367,7 @@ def table(res: dict) -> str:
             f"+ other {fr['other']:.2f} s"
         )
         row(
-            "`flatdisc run` wall (process)",
+            "`flatdisc run --no-cache` wall (process)",
             f"{fr['wall']:.2f} s ({split})",
             f"SciPy by hand {r['scipy_loop']['wall']:.2f} s; python-control {r['control_loop']['wall']:.2f} s",
             f"{fr['wall'] / r['scipy_loop']['wall']:.1f}× / {fr['wall'] / r['control_loop']['wall']:.1f}×",
