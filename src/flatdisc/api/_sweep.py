@@ -157,6 +157,7 @@ def sweep(
     chunk_size: int = DEFAULT_CHUNK,
     uncertainty: Mapping[str, Any] | UncertaintySpec | bool | None = True,
     scheduler: Any = None,
+    loop: str = "auto",
 ) -> SweepResult:
     """Run the closed loop of ``config`` (a path, a :class:`Problem`, None: the bundled
     seed example) from many initial states: ``samples`` points drawn uniformly from the box
@@ -180,7 +181,16 @@ def sweep(
     N worker processes on 127.0.0.1, closed afterwards) or a ``distributed.Client``. Each
     sample's results, and so sweep.csv and the statistics, are those of the in-process
     sweep with the same seed, whatever the number of workers; sweep.csv is streamed to a
-    temporary file in sample order as the chunks come back."""
+    temporary file in sample order as the chunks come back.
+
+    ``loop``: ``"auto"`` (default) runs the closed loops compiled by Numba where it is
+    installed (``pip install 'flatdisc[numba]'``; ``FLATDISC_NO_NUMBA=1`` disables it), the
+    case is supported (closed-form Φ⁻¹, Euclidean states, the RK4 plant without
+    ``[uncertainty]``, in this process) and the sweep has at least
+    :data:`~flatdisc.simulation.compiled_loop.AUTO_MIN_SAMPLE_STEPS` sample-steps, else the
+    NumPy loop; ``"numpy"`` or ``"compiled"`` force one (``"compiled"``: a
+    :class:`ConfigError` saying why where it cannot run). The two agree to rounding;
+    ``to_dict()["loop"]`` says which ran."""
     if (samples is None) == (initial_states is None):
         raise ConfigError("give exactly one of samples or initial_states")
     limit = MAX_SAMPLES if scheduler is None else MAX_DISTRIBUTED_SAMPLES
@@ -200,6 +210,8 @@ def sweep(
         raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
         raise ConfigError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    if loop not in ("auto", "numpy", "compiled"):
+        raise ConfigError(f"loop must be 'auto', 'numpy' or 'compiled', got {loop!r}")
     simulate = None
     if scheduler is not None:
         from ..studies.distributed import runner
@@ -253,5 +265,6 @@ def sweep(
         chunk_size=int(chunk_size),
         uncertainty=uncertainty,
         simulate=simulate,
+        loop=loop,
     )
     return SweepResult(study)

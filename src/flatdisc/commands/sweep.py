@@ -1,6 +1,6 @@
 """`flatdisc sweep [CONFIG] (--initial-states FILE | --samples N) [--seed S] [--radius R]
 [--integrator rk4|solve_ivp] [--substeps K] [--check M] [--chunk-size C] [--out DIR] [--json] [--allow-unstable]
-[--no-uncertainty] [--scheduler ADDRESS|local:N]`; a config's [uncertainty] table makes the plant differ from the model per sample."""
+[--no-uncertainty] [--scheduler ADDRESS|local:N] [--loop auto|numpy|compiled]`; a config's [uncertainty] table makes the plant differ from the model per sample."""
 
 from __future__ import annotations
 
@@ -108,6 +108,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run the chunks of samples on a Dask cluster: a scheduler address (tcp://host:8786) or local:N "
         "(a local cluster of N worker processes); the same results as in process. Needs pip install 'flatdisc[dask]'",
     )
+    p.add_argument(
+        "--loop",
+        choices=("auto", "numpy", "compiled"),
+        default="auto",
+        help="the closed loops: compiled by Numba (pip install 'flatdisc[numba]'), batched NumPy, or auto (default: "
+        "compiled where Numba is installed, the case is supported and the sweep is large enough; results agree to "
+        "rounding)",
+    )
     p.set_defaults(func=run)
 
 
@@ -121,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
         chunk_size=chunk,
         uncertainty=uncertain,
         scheduler=getattr(args, "scheduler", None),
+        loop=getattr(args, "loop", "auto"),
     )
     with StderrProgress("sweep") as say:  # a long result takes seconds to write (its figure, its CSV)
         say("writing sweep.csv, sweep.json and sweep.png")
@@ -177,6 +186,18 @@ def format_sweep(summ: dict, out: Path, *, failures: bool = False) -> str:
     stopped = summ["samples"] - c["complete"]  # per_sample holds the first records only
     if stopped > min(len(exits), 5):
         lines.append(f"  … and {stopped - min(len(exits), 5)} more (see sweep.csv)")
+    loop = summ.get("loop") or {}
+    if loop.get("kind") == "compiled":
+        compile_s = summ["timings_seconds"].get("compile_loop")
+        lines.append(
+            f"  loop: compiled (Numba), {loop['samples_compiled']} samples"
+            + (
+                f", {loop['samples_rerun_numpy']} run by the NumPy loop (stopped or checked)"
+                if loop["samples_rerun_numpy"]
+                else ""
+            )
+            + ("" if compile_s is None else f"; compiled in {compile_s:.2f} s")
+        )
     t = summ["timings_seconds"]
     lines.append(f"  time: build {t['verify_and_build']:.2f} s, closed loops {t['simulate']:.2f} s")
     files = ("sweep.json", "sweep.csv", "sweep.png") + (("failures.png",) if failures else ())

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -60,6 +60,8 @@ class SweepResult(LoopResult):
     or "chart_exit" by the criterion of ``flatdisc run``
     (:func:`~flatdisc.simulation.verdict.tracking_verdict`, batched in :func:`verdicts`).
     ``parameters`` (N, q) are the plant parameters drawn per sample (q = 0 without mismatch).
+    ``loop`` says which loop ran (``{"kind": "numpy"}``, or ``"compiled"`` with its sample
+    counts: :mod:`.compiled_loop`), ``loop_seconds`` the compiled loop's timings.
     """
 
     tracking_error_max: np.ndarray | None = None
@@ -68,6 +70,8 @@ class SweepResult(LoopResult):
     tracking_error_previous_window_max: np.ndarray | None = None
     verdict: list[str] | None = None
     parameters: np.ndarray | None = None
+    loop: dict = field(default_factory=lambda: {"kind": "numpy"})
+    loop_seconds: dict = field(default_factory=dict)
 
     @property
     def count(self) -> int:
@@ -162,9 +166,13 @@ def verdicts(
         large = ~(window_max <= tol)
         growing = (window_max > VERDICT_GROWTH * previous_max) & (window_max > 0.1 * tol)
     good = ~(large | growing).any(axis=1)
-    out = []
-    for st, g in zip(status, good.tolist(), strict=True):
-        out.append(CHART_EXIT if st == CHART_EXIT else CONVERGED if st == COMPLETE and g else DIVERGED)
+    if len(status) != len(good):
+        raise ValueError(f"{len(status)} statuses for {len(good)} samples")
+    out = np.array([DIVERGED, CONVERGED], dtype=object)[good.astype(np.intp)].tolist()  # as if all complete
+    if status.count(COMPLETE) != len(out):  # (a Python loop over 10⁵ samples costs 25 ms)
+        for i, st in enumerate(status):
+            if st != COMPLETE:
+                out[i] = CHART_EXIT if st == CHART_EXIT else DIVERGED
     return out
 
 
@@ -192,6 +200,7 @@ def sweep(
     chunk_size: int = DEFAULT_CHUNK,
     bind: Callable[[np.ndarray], BatchPlant] | None = None,
     parameters: np.ndarray | None = None,
+    loop: str = "numpy",
 ) -> SweepResult:
     """Run len(x0) closed loops for ``controller.steps`` steps; see the module docstring.
 
@@ -214,7 +223,13 @@ def sweep(
     chunk order; a per-sample plant such as
     :meth:`~flatdisc.simulation.batched_plant.ParametricPlant.bind` whose values are a
     function of the index alone), used instead of ``plant`` chunk by chunk; ``parameters``
-    (N, q) are recorded as the drawn plant parameters."""
+    (N, q) are recorded as the drawn plant parameters.
+
+    ``loop``: ``"numpy"`` (the batched NumPy loop above), ``"compiled"`` (the Numba loop of
+    :mod:`.compiled_loop`; a :class:`ConfigError` where it cannot run this sweep) or
+    ``"auto"`` (compiled where it can and the sweep is large enough to pay for compiling).
+    The compiled loop's results equal the NumPy loop's to rounding; the samples it stops
+    and the recorded ones are run again by the NumPy loop."""
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
         raise ConfigError(f"chunk_size must be a positive integer, got {chunk_size!r}")
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
@@ -224,6 +239,15 @@ def sweep(
     y0 = np.broadcast_to(y0.reshape(-1, r) if r else np.zeros((1, 0)), (count, r))
     record = sorted({int(i) for i in record})
     steps = controller.steps
+    if loop != "numpy":
+        from . import compiled_loop as cl
+
+        why = cl.choose(loop, model, plant, per_sample=bind is not None, sample_steps=count * steps)
+        fast = None if why is not None else cl.build(model, plant, controller, reset_every, loop)
+        if fast is not None:
+            return cl.compiled_sweep(
+                fast, x0, y0, record=record, progress=progress, chunk_size=int(chunk_size), parameters=parameters
+            )
     parts: list[LoopResult] = []
     tracks: list[_Tracking] = []
     flat_ref = controller.reference.flat

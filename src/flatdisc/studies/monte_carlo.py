@@ -303,6 +303,7 @@ def run_study(
     chunk_size: int = DEFAULT_CHUNK,
     uncertainty: UncertaintySpec | None | bool = True,
     simulate: Callable[[SweepJob], SweepResult] | None = None,
+    loop: str = "auto",
 ) -> Study:
     """Prepare the experiment of ``problem`` and run its closed loop from many initial
     states: ``initial`` (N, n) or (N, n + r), or ``samples`` points of the box
@@ -320,10 +321,19 @@ def run_study(
     ``simulate`` (None: in process) runs the closed loops of the prepared
     :class:`SweepJob` instead of :func:`~flatdisc.simulation.sweep.sweep` (a Dask cluster:
     :func:`flatdisc.studies.distributed.runner`); it must return the same per-sample
-    :class:`SweepResult`, with the signals of ``job.checked``."""
+    :class:`SweepResult`, with the signals of ``job.checked``.
+
+    ``loop``: the in-process loop (:func:`~flatdisc.simulation.sweep.sweep`): ``"auto"``
+    (the Numba loop where it is installed, supports the case and the sweep is large enough,
+    else NumPy), ``"numpy"`` or ``"compiled"`` (a :class:`ConfigError` where it cannot run;
+    also with ``simulate``: a cluster's workers run the NumPy loop)."""
 
     timings: dict[str, float] = {}
     drawn = None
+    if loop not in ("auto", "numpy", "compiled"):
+        raise ConfigError(f"loop must be 'auto', 'numpy' or 'compiled', not {loop!r}")
+    if loop == "compiled" and simulate is not None:
+        raise ConfigError("the compiled loop runs in this process only: a cluster's workers run the NumPy loop")
     spec = problem.uncertainty if uncertainty is True else (uncertainty or None)
     if seed is None:
         seed = spec.seed if spec is not None and spec.seed is not None else 0
@@ -412,12 +422,15 @@ def run_study(
         else:
             result = _in_process(
                 problem, model, controller, x0, y0, checked, bar, chunk_size, bind, drawn, integrator, substeps,
-                plant_opts,
+                plant_opts, loop,
             )  # fmt: skip
     finally:
         if bar is not None:
             bar.close()
     timings["simulate"] = time.perf_counter() - t1
+    compile_s = getattr(result, "loop_seconds", {}).get("compile")
+    if compile_s:  # part of "simulate"
+        timings["compile_loop"] = compile_s
     accuracy = None
     if checked:
         t2 = time.perf_counter()
@@ -440,7 +453,7 @@ def run_study(
 
 
 def _in_process(
-    problem, model, controller, x0, y0, checked, bar, chunk_size, bind, drawn, integrator, substeps, plant_opts
+    problem, model, controller, x0, y0, checked, bar, chunk_size, bind, drawn, integrator, substeps, plant_opts, loop
 ) -> SweepResult:
     """The sweep's closed loops in this process (:func:`~flatdisc.simulation.sweep.sweep`)."""
     plant = None if bind is not None else plant_for(problem.system, integrator, substeps=substeps, **plant_opts)
@@ -456,6 +469,7 @@ def _in_process(
         chunk_size=chunk_size,
         bind=bind,
         parameters=drawn,
+        loop=loop,
     )
 
 
@@ -683,6 +697,7 @@ def study_summary(study: Study) -> dict[str, Any]:
         "scheme": study.scheme,
         "flat_outputs": study.flat_outputs,
         "integrator": {**r.integrator, "accuracy": study.accuracy, "text": integrator_text(study)},
+        "loop": dict(getattr(r, "loop", None) or {"kind": "numpy"}),
         "counts": r.counts(),
         "statistics_complete_samples": {
             "tracking_error_final_max": _stats(track_max[ok]),
