@@ -14,7 +14,14 @@ The seed example with its horizon cut to K steps (default 10). Measured in this 
   the CSV built as one text, one JSON record per sample). Target ≤ 300 MiB;
 - that the chunked and unchunked per-sample results are identical (bitwise);
 - with ``--scan``: the per sample-step cost at 10⁵ for several chunk sizes (how the
-  default was chosen).
+  default was chosen);
+- the compiled loop (``loop="compiled"``, Numba; :mod:`flatdisc.simulation.compiled_loop`)
+  against the chunked NumPy loop, per sample-step at N = 10⁵: over the seed example's own
+  horizon (200 steps; the NumPy loop once, the compiled one median of R) and over the K
+  steps above (and at 10⁴), after its one compilation; the import of Numba and the compile
+  time are reported apart, with the break-even N·K they give (how ``loop="auto"``'s
+  threshold was chosen) and the largest difference of the per-sample figures of merit from
+  the NumPy loop's. Target: compiled ≤ 0.1× the NumPy loop. "not measured" without Numba.
 
 Prints one Markdown table: target | measured | baseline (same run) | ratio | met / not met.
 """
@@ -60,8 +67,11 @@ def loop_parts(config: Path):
     return problem, exp, TrackingController(exp.K, exp.reference)
 
 
-def timed_sweep(problem, exp, controller, count: int, chunk: int, repeat: int) -> tuple[float, object]:
-    """Median seconds per sample-step of ``repeat`` sweeps of ``count`` samples."""
+def timed_sweep(
+    problem, exp, controller, count: int, chunk: int, repeat: int, loop: str = "numpy"
+) -> tuple[float, object]:
+    """Median seconds per sample-step of ``repeat`` sweeps of ``count`` samples (``loop``:
+    the NumPy or the compiled loop; a compiled loop is compiled before the first timed run)."""
     from flatdisc.simulation.sweep import box_samples, plant_for, sweep
 
     sim = problem.simulation
@@ -69,9 +79,11 @@ def timed_sweep(problem, exp, controller, count: int, chunk: int, repeat: int) -
     y0 = np.array(sim.initial_compensator)
     plant = plant_for(problem.system)
     times, res = [], None
+    if loop != "numpy":  # compile once, outside the timing
+        sweep(exp.model, plant, controller, x0[:2], y0, reset_every=sim.reset_every, loop=loop)
     for _ in range(repeat):
         t = time.perf_counter()
-        res = sweep(exp.model, plant, controller, x0, y0, reset_every=sim.reset_every, chunk_size=chunk)
+        res = sweep(exp.model, plant, controller, x0, y0, reset_every=sim.reset_every, chunk_size=chunk, loop=loop)
         times.append(time.perf_counter() - t)
     return float(np.median(times)) / (count * controller.steps), res
 
@@ -123,6 +135,94 @@ def same(a, b) -> bool:
     return a.status == b.status and all(np.array_equal(getattr(a, k), getattr(b, k)) for k in keys)
 
 
+def differences(a, b) -> float:
+    """The largest difference of the figures of merit of b from a's, relative to
+    max(|a|, 10⁻³ · (1 + max over the samples of |a|)) per figure (the tracking and model
+    errors are themselves small differences); inf where the statuses or steps differ."""
+    if a.status != b.status or not np.array_equal(a.steps_completed, b.steps_completed):
+        return float("inf")
+    worst = 0.0
+    keys = ("tracking_error_final", "relative_error_max", "tracking_error_max", "tracking_error_window_max")
+    for k in keys:
+        x, y = getattr(a, k), getattr(b, k)
+        scale = np.maximum(np.abs(x), 1e-3 * (1.0 + np.abs(x).max()))
+        worst = max(worst, float((np.abs(x - y) / scale).max()))
+    return worst
+
+
+def compiled_rows(problem, exp, controller, c_small: float, c_big: float, r_big, small: int, big: int, repeat: int):
+    """The rows of the compiled loop (see the module docstring); one row "not measured"
+    without Numba."""
+    from flatdisc.scheme import jit
+    from flatdisc.simulation import compiled_loop as cl
+
+    t = time.perf_counter()
+    if not jit.available():
+        return [("compiled loop (Numba) ≤ 0.1× of today", "Numba not available here", "", "", "not measured")]
+    t_import = time.perf_counter() - t
+    from flatdisc.simulation.sweep import plant_for
+
+    say(f"compiled loop: compiling, then {small:,} and {big:,} samples × {controller.steps} steps, {repeat} runs each")
+    loop = cl.CompiledLoop(exp.model, plant_for(problem.system), controller, problem.simulation.reset_every)
+    compile_s = loop.compile_seconds  # the first compilation in this process (then cached)
+    k_small, _ = timed_sweep(problem, exp, controller, small, 8192, repeat, loop="compiled")
+    k_big, r_cbig = timed_sweep(problem, exp, controller, big, 8192, repeat, loop="compiled")
+    diff = differences(r_big, r_cbig)
+    full, full_exp, full_ctl = loop_parts(SEED)  # the example's horizon (the same compiled source)
+    say(f"the seed example's horizon: {big:,} samples × {full_ctl.steps} steps, NumPy once, compiled {repeat} runs")
+    f_numpy, r_fnumpy = timed_sweep(full, full_exp, full_ctl, big, 8192, 1)
+    f_comp, r_fcomp = timed_sweep(full, full_exp, full_ctl, big, 8192, repeat, loop="compiled")
+    diff = max(diff, differences(r_fnumpy, r_fcomp))
+    saved = f_numpy - f_comp
+    even = (t_import + compile_s) / saved if saved > 0 else float("inf")
+    us = 1e6
+    ratio, ratio_k = f_comp / f_numpy, k_big / c_big
+    return [
+        (
+            f"compiled loop (Numba) ≤ 0.1× of today (per sample-step at 10⁵, {full_ctl.steps} steps)",
+            f"{f_comp * us:.3f} µs",
+            f"{f_numpy * us:.3f} µs (NumPy loop, chunked)",
+            f"{ratio:.3f}",
+            "met" if ratio <= 0.1 else "not met",
+        ),
+        (
+            f"compiled loop ≤ 0.1× per sample-step at 10⁵, {controller.steps} steps",
+            f"{k_big * us:.3f} µs",
+            f"{c_big * us:.3f} µs",
+            f"{ratio_k:.3f}",
+            "met" if ratio_k <= 0.1 else "not met",
+        ),
+        (
+            f"compiled loop per sample-step at 10⁴, {controller.steps} steps",
+            f"{k_small * us:.3f} µs",
+            f"{c_small * us:.3f} µs",
+            f"{k_small / c_small:.3f}",
+            "",
+        ),
+        (
+            "compiled loop: Numba import + compile (not in the costs above)",
+            f"{t_import:.2f} s + {compile_s:.2f} s",
+            "",
+            "",
+            "",
+        ),
+        (
+            "compiled loop: break-even N·K (import + compile) / (cost saved per sample-step)",
+            f"{even:,.0f} sample-steps",
+            f"auto threshold {cl.AUTO_MIN_SAMPLE_STEPS:,}",
+            f"{cl.AUTO_MIN_SAMPLE_STEPS / even:.2f}",
+            "",
+        ),
+        (
+            "compiled vs NumPy figures of merit at 10⁵, both horizons (max relative difference)",
+            f"{diff:.1e}",
+            "",
+            "",
+            "met" if diff <= 1e-9 else "not met",
+        ),
+    ]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10)
@@ -141,6 +241,7 @@ def main(argv=None) -> int:
         c_big, r_big = timed_sweep(problem, exp, controller, big, DEFAULT_CHUNK, args.repeat)
         b_big, u_big = timed_sweep(problem, exp, controller, big, big, args.repeat)
         identical = same(r_small, u_small) and same(r_big, u_big)
+        compiled = compiled_rows(problem, exp, controller, c_small, c_big, r_big, small, big, args.repeat)
         scan = {}
         if args.scan:
             for chunk in (2048, 4096, 8192, 16384, 32768):
@@ -201,7 +302,7 @@ def main(argv=None) -> int:
             "",
             "met" if identical else "not met",
         ),
-        ("compiled loop (Numba) ≤ 0.1× of today", "numba not installed here", "", "", "not measured"),
+        *compiled,
     ]
     for chunk, cost in scan.items():
         rows.append(

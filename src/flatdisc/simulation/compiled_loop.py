@@ -417,14 +417,12 @@ def choose(loop: str, model: DiscreteModel, plant: object, *, per_sample: bool, 
         raise ConfigError(f"loop must be one of {LOOPS}, not {loop!r}")
     if loop == "numpy":
         return "the NumPy loop was asked for"
-    why = unsupported(model, plant, per_sample=per_sample)
-    if why is not None:
-        if loop == "compiled":
-            raise ConfigError(f"the compiled loop cannot run this sweep: {why}; use loop 'auto' or 'numpy'")
-        return why
-    if loop == "auto" and sample_steps < AUTO_MIN_SAMPLE_STEPS:
+    if loop == "auto" and sample_steps < AUTO_MIN_SAMPLE_STEPS:  # first: Numba is not even imported
         return f"{sample_steps:,} sample-steps: below {AUTO_MIN_SAMPLE_STEPS:,}, compiling would not pay"
-    return None
+    why = unsupported(model, plant, per_sample=per_sample)
+    if why is not None and loop == "compiled":
+        raise ConfigError(f"the compiled loop cannot run this sweep: {why}; use loop 'auto' or 'numpy'")
+    return why
 
 
 def build(model: DiscreteModel, plant: BatchedPlant, controller: TrackingController, reset_every: int, loop: str):
