@@ -155,3 +155,11 @@ def test_the_command_says_which_loop_ran(tmp_path, capsys):
     assert cli.main(["sweep", "--samples", "3", "--check", "0", "--loop", "numpy", "--out", str(out)]) == 0
     assert "loop:" not in capsys.readouterr().out
     assert json.loads((out / "sweep.json").read_text())["loop"] == {"kind": "numpy"}
+
+
+def test_a_sweep_tracks_the_plan_of_a_config_whose_reference_is_its_plan():
+    """[reference] plan = true (the kinematic car): the sweep's references are the plan's, as
+    `flatdisc run`'s (it raised a TypeError); the Newton inverse runs the NumPy loop."""
+    res = fd.sweep(EXAMPLES / "kincar.toml", samples=3, radius=0.01, check=0, progress=False)
+    assert res.status == ["complete"] * 3 and res.verdict == ["converged"] * 3
+    assert res.to_dict()["loop"] == {"kind": "numpy"}

@@ -350,7 +350,13 @@ def run_study(
     vc, model, K, _ = prepare(problem, allow_unstable=allow_unstable)
     sim = problem.simulation
     steps = _steps(problem)
-    ref = discrete_reference(model.linear, vc.structure, problem.reference, problem.time, steps)
+    if problem.reference_plan:  # [reference] plan = true: the [plan] table's plan, as `flatdisc run`
+        from ..planning.plan import plan
+        from .plan import plan_reference
+
+        ref = plan_reference(plan(model, problem.plan), model, steps)
+    else:
+        ref = discrete_reference(model.linear, vc.structure, problem.reference, problem.time, steps)
     timings["verify_and_build"] = time.perf_counter() - t0
     n = problem.system.n
     r = model.n_xi - n
