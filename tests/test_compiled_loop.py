@@ -7,6 +7,7 @@ Numba is disabled."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -96,13 +97,40 @@ def test_forcing_the_compiled_loop_on_an_unsupported_case_is_a_config_error():
         fd.sweep(EXAMPLES / "unicycle.toml", samples=4, check=0, progress=False, loop="compiled")
     with pytest.raises(ConfigError, match="solve_ivp"):
         fd.sweep(samples=2, integrator="solve_ivp", progress=False, loop="compiled")
-    with pytest.raises(ConfigError, match="uncertainty"):
-        fd.sweep(DATA / "double_integrator_gain.toml", samples=4, check=0, progress=False, loop="compiled")
+    with pytest.raises(ConfigError, match="manifold"):
+        fd.sweep(EXAMPLES / "unicycle_s1.toml", samples=2, check=0, progress=False, loop="compiled")
     with pytest.raises(ConfigError, match="loop must be"):
         fd.sweep(samples=2, progress=False, loop="fast")
     # auto falls back silently
     res = fd.sweep(EXAMPLES / "unicycle.toml", samples=4, check=0, progress=False, loop="auto")
     assert res.to_dict()["loop"] == {"kind": "numpy"}
+
+
+def test_uncertainty_parameters_delay_and_noise_compiled():
+    """[uncertainty] with a drawn plant gain b, an input delay of 2 samples and input noise:
+    the plant of sample i gets u_i[k − 2] + w_i[k] and b_i in both loops; gains b beyond the
+    stability edge make the plant blow up (plant failures, the NumPy loop's steps)."""
+    pytest.importorskip("numba")
+    from flatdisc.config.uncertainty import Distribution
+
+    di = fd.load(DATA / "double_integrator_gain.toml")
+    spec = dataclasses.replace(
+        di.uncertainty,
+        input_delay=2,
+        input_noise=(0.02,),
+        parameters=(("b", Distribution("uniform", low=0.1, high=6.0)),),
+        initial_state=None,
+    )
+    problem = dataclasses.replace(di, uncertainty=spec)
+    a, b = _pair(problem, samples=101, radius=0.1, check=1, chunk_size=16)  # several chunks, several binds
+    assert b.loop["kind"] == "compiled"
+    counts = a.counts()
+    assert counts["complete"] > 0 and counts["plant_failure"] > 0
+    _same_outcomes(a, b)
+    np.testing.assert_array_equal(b.parameters, a.parameters)
+    for key in MERITS:
+        np.testing.assert_allclose(getattr(b, key), getattr(a, key), rtol=1e-9, atol=1e-13, err_msg=key)
+    np.testing.assert_array_equal(b.trajectories[0], a.trajectories[0])  # the checked sample: NumPy's
 
 
 @pytest.fixture

@@ -185,8 +185,8 @@ def sweep(
 
     ``loop``: ``"auto"`` (default) runs the closed loops compiled by Numba where it is
     installed (``pip install 'flatdisc[numba]'``; ``FLATDISC_NO_NUMBA=1`` disables it), the
-    case is supported (closed-form Φ⁻¹, Euclidean states, the RK4 plant without
-    ``[uncertainty]``, in this process) and the sweep has at least
+    case is supported (closed-form Φ⁻¹, Euclidean states, the RK4 plant, in this process)
+    and the sweep has at least
     :data:`~flatdisc.simulation.compiled_loop.AUTO_MIN_SAMPLE_STEPS` sample-steps, else the
     NumPy loop; ``"numpy"`` or ``"compiled"`` force one (``"compiled"``: a
     :class:`ConfigError` saying why where it cannot run). The two agree to rounding;

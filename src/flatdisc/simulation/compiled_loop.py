@@ -27,8 +27,9 @@ rounding of a chart guard (a discriminant or denominator at its threshold) may s
 loop and not in the other.
 
 Supported: the lifted scheme with a closed-form Φ⁻¹ on Euclidean states, the batched RK4
-plant of the nominal model (no ``[uncertainty]``), every generated function with a scalar
-source. :func:`unsupported` says why a case is not.
+plant, nominal or with ``[uncertainty]`` (drawn plant parameters, the input delay, the
+input noise: :class:`CompiledPlant`), every generated function with a scalar source.
+:func:`unsupported` says why a case is not (``solve_ivp``, a Newton Φ⁻¹, manifolds, …).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -47,7 +49,7 @@ from ..scheme import jit
 from ..scheme.kernel import linear_text
 from ..scheme.lifted import DiscreteModel, LiftedScheme
 from ..scheme.tolerances import DENOMINATOR_MIN
-from .batched_plant import BatchedPlant
+from .batched_plant import BatchedPlant, BoundPlant, ParametricPlant
 from .loop import MODEL_BLOW_UP
 from .plant import BLOW_UP
 
@@ -70,22 +72,63 @@ LANES = 2
 
 #: NaN/inf like NumPy (never a Python exception); ``contract``: a*b + c may be one fused
 #: multiply-add (rounded once: to rounding the same value, 0.85× the time of the seed example)
+#: the most bytes of input noise drawn for one call of the compiled loop
+NOISE_BYTES = 32 << 20
+
 _OPTIONS = {"error_model": "numpy", "nogil": True, "fastmath": {"contract"}}
 
 
-def unsupported(model: DiscreteModel, plant: object, *, per_sample: bool = False) -> str | None:
+@dataclass(frozen=True)
+class CompiledPlant:
+    """The plant the compiled loop integrates: x' = f(x, u, p) by ``substeps`` RK4 steps of
+    dt = h/substeps per interval (the arithmetic of :class:`.batched_plant.BatchedPlant`),
+    and for a sweep with ``[uncertainty]`` (``bind``: the per-chunk plants of
+    :class:`.batched_plant.ParametricPlant`) the q drawn parameters p of each sample, the
+    input delay d and the input noise w: the plant of sample i receives u_i[k − d] + w_i[k]
+    (u_i[0] for k < d)."""
+
+    f: Any  # the generated VectorFunction f(x, u) or f(x, u, p)
+    n: int
+    m: int
+    substeps: int
+    info: dict
+    q: int = 0
+    delay: int = 0
+    noisy: bool = False
+    nominal: Any = None  # the plant object of a sweep without bind
+    bind: Callable[[np.ndarray], Any] | None = None
+
+
+def compiled_plant(plant: object, bind: Callable[[np.ndarray], Any] | None, h: float) -> CompiledPlant | str:
+    """The :class:`CompiledPlant` of a sweep's plant (or its ``bind``), or why there is none."""
+    if bind is None:
+        if type(plant) is not BatchedPlant:
+            return "the solve_ivp plant: the compiled loop integrates by the batched RK4 only"
+        return CompiledPlant(plant.f, plant.n, plant.m, plant.substeps, plant.info(h), nominal=plant)
+    probe = bind(np.zeros(1, dtype=int))  # sample 0's plant: what every chunk's is made of
+    owner = getattr(probe, "owner", None)
+    if not isinstance(owner, ParametricPlant) or not isinstance(probe, BoundPlant):
+        return "a per-sample plant the compiled loop does not know"
+    if owner.integrator != "rk4":
+        return "the solve_ivp plant: the compiled loop integrates by the batched RK4 only"
+    base = owner.base
+    return CompiledPlant(
+        base.f, owner.n, owner.m, base.substeps, probe.info(h), q=len(owner.names), delay=int(probe.delay),
+        noisy=probe.noise is not None, bind=bind,
+    )  # fmt: skip
+
+
+def unsupported(model: DiscreteModel, plant: CompiledPlant | str) -> str | None:
     """Why the compiled loop cannot run this sweep (None: it can): Numba missing or
-    disabled, a plant other than the nominal batched RK4 (``solve_ivp``, ``[uncertainty]``),
-    a scheme other than the lifted F_h, a Newton Φ⁻¹, states on a manifold, or a generated
-    function without a scalar source."""
+    disabled, a plant other than the batched RK4 (``solve_ivp``), a scheme other than the
+    lifted F_h, a Newton Φ⁻¹, states on a manifold, or a generated function without a
+    scalar source."""
     if not jit.available():
         if os.environ.get(jit.DISABLE_ENV, "").strip() not in ("", "0"):
             return f"Numba is disabled ({jit.DISABLE_ENV} is set)"
         return "Numba is not available (pip install 'flatdisc[numba]')"
-    if per_sample or type(plant) is not BatchedPlant:
-        method = getattr(plant, "method", None)
-        what = "the solve_ivp plant" if method not in (None, "rk4") else "a per-sample plant ([uncertainty])"
-        return f"{what}: the compiled loop runs the nominal batched RK4 plant only"
+    if isinstance(plant, str):
+        return plant
     if not isinstance(model.scheme, LiftedScheme):
         return f"the scheme {getattr(model.scheme, 'name', type(model.scheme).__name__)!r}: only the lifted F_h is compiled"
     if not model.coords.space.is_euclidean or model.n_z != model.n_xi:
@@ -139,7 +182,7 @@ def _fd_max(a, b):
 """
 
 
-def loop_source(model: DiscreteModel, plant: BatchedPlant) -> str:
+def loop_source(model: DiscreteModel, plant: CompiledPlant) -> str:
     """The Numba source of the loop for this model and plant (see the module docstring):
     the model's generated scalar functions renamed ``_fd_*``, two NaN-aware maxima and
     ``_fd_loop``, unrolled over the components."""
@@ -188,10 +231,11 @@ def loop_source(model: DiscreteModel, plant: BatchedPlant) -> str:
         put(level, f"if code_{lane} == 0 and not ({cond}):")
         put(level + 1, f"code_{lane} = {code}")
 
+    q, delay, noisy = plant.q, plant.delay, plant.noisy
     put(
         0,
         "def _fd_loop(X0, Y0, K, VR, ZR, FR, dt, substeps, steps, reset_every, tail_from, prev_from, "
-        "stop, exit_step, done_out, tef, relm, resm, temax, teini, tetail, teprev):",
+        "stop, exit_step, done_out, tef, relm, resm, temax, teini, tetail, teprev, P, W, H):",
     )
     put(1, "hdt = 0.5*dt")
     put(1, "sdt = dt/6.0")
@@ -207,6 +251,10 @@ def loop_source(model: DiscreteModel, plant: BatchedPlant) -> str:
         for j in range(n, nx):
             put(2, f"x{j}_{ln} = Y0[i_{ln}, {j - n}]")
         put(2, f"{_tuple(nm('z', nx, ln))} = _fd_phi({_args(Xl)})")
+        for j in range(q):  # the sample's drawn plant parameters
+            put(2, f"pp{j}_{ln} = P[i_{ln}, {j}]")
+        for j in range(mu if delay else 0):
+            put(2, f"uf{j}_{ln} = 0.0")  # u[0], held while k < d
         for j in range(p):
             put(2, f"mx{j}_{ln} = 0.0")
             put(2, f"tl{j}_{ln} = 0.0")
@@ -219,6 +267,8 @@ def loop_source(model: DiscreteModel, plant: BatchedPlant) -> str:
         put(2, f"code_{ln} = 0")
         put(2, f"done_{ln} = 0")
     put(2, "since = 0")  # steps since the last reset
+    if delay:
+        put(2, "slot = 0")  # k mod d
     put(2, "k = 0")
     put(2, "while k < steps:")
     for ln in lanes:
@@ -232,6 +282,22 @@ def loop_source(model: DiscreteModel, plant: BatchedPlant) -> str:
             check(3, ln, " and ".join(f"abs(d{j}_{ln}) > {DENOMINATOR_MIN!r}" for j in range(nd)), STOP_FEEDBACK)
         put(3, f"{_tuple(nm('u', mu, ln))} = _fd_psi({_args(XV)})")
         check(3, ln, " and ".join(f"math.isfinite(u{j}_{ln})" for j in range(mu)), STOP_FEEDBACK_NOT_FINITE)
+    # the input the plant receives: u[k − d] (u[0] for k < d) + w[k] (all lanes read the
+    # delay line before any writes: a last odd sample runs in both lanes)
+    for ln in lanes:
+        for j in range(mu):
+            if not delay:
+                put(3, f"ua{j}_{ln} = u{j}_{ln}")
+                continue
+            put(3, "if k == 0:")
+            put(4, f"uf{j}_{ln} = u{j}_{ln}")
+            put(3, f"ua{j}_{ln} = H[i_{ln}, slot, {j}] if k >= {delay} else uf{j}_{ln}")
+    for ln in lanes if delay else ():
+        for j in range(mu):
+            put(3, f"H[i_{ln}, slot, {j}] = u{j}_{ln}")
+    for ln in lanes if noisy else ():
+        for j in range(mu):
+            put(3, f"ua{j}_{ln} = ua{j}_{ln} + W[i_{ln}, k, {j}]")
     for ln in lanes:
         for j in range(n):
             put(3, f"q{j}_{ln} = p{j}_{ln}")
@@ -240,7 +306,7 @@ def loop_source(model: DiscreteModel, plant: BatchedPlant) -> str:
         for ln in lanes:
             Q = nm("q", n, ln)
             ins = Q if arg is None else [f"q{j}_{ln} + {arg[0]}*{arg[1]}{j}_{ln}" for j in range(n)]
-            put(4, f"{_tuple(nm(prefix, n, ln))} = _fd_plant({_args(ins + nm('u', mu, ln))})")
+            put(4, f"{_tuple(nm(prefix, n, ln))} = _fd_plant({_args(ins + nm('ua', mu, ln) + nm('pp', q, ln))})")
     for ln in lanes:
         for j in range(n):
             put(4, f"q{j}_{ln} = q{j}_{ln} + sdt*(a{j}_{ln} + 2.0*b{j}_{ln} + 2.0*c{j}_{ln} + g{j}_{ln})")
@@ -282,6 +348,10 @@ def loop_source(model: DiscreteModel, plant: BatchedPlant) -> str:
             put(4, f"x{j}_{ln} = s{j}_{ln}")
             put(4, f"z{j}_{ln} = zn{j}_{ln}")
     put(3, "k += 1")
+    if delay:
+        put(3, "slot += 1")
+        put(3, f"if slot == {delay}:")
+        put(4, "slot = 0")
     for ln in lanes:
         put(3, f"if code_{ln} == 0:")
         put(4, f"done_{ln} = k")
@@ -337,10 +407,10 @@ def compiled(source: str) -> tuple[Callable, float]:
     fns = jit.njit_source(source, [*names, "_fd_loop"], filename="<flatdisc-compiled-loop>", **_OPTIONS)
     loop = fns["_fd_loop"]
     f2, i8, b1 = "float64[:, ::1]", "int64", "int64[::1]"
-    f1 = "float64[::1]"
+    f1, f3 = "float64[::1]", "float64[:, :, ::1]"
     loop.compile(
         f"int64({f2}, {f2}, {f2}, {f2}, {f2}, {f2}, float64, {i8}, {i8}, {i8}, {i8}, {i8}, "
-        f"int8[::1], {b1}, {b1}, {f2}, {f1}, {f1}, {f2}, {f2}, {f2}, {f2})"
+        f"int8[::1], {b1}, {b1}, {f2}, {f1}, {f1}, {f2}, {f2}, {f2}, {f2}, {f2}, {f3}, {f3})"
     )
     if len(_CACHE) >= _CACHE_SIZE:
         _CACHE.pop(next(iter(_CACHE)))
@@ -352,7 +422,7 @@ class CompiledLoop:
     """The compiled loop of one model, plant and controller (compiled on construction,
     cached by its source)."""
 
-    def __init__(self, model: DiscreteModel, plant: BatchedPlant, controller: TrackingController, reset_every: int):
+    def __init__(self, model: DiscreteModel, plant: CompiledPlant, controller: TrackingController, reset_every: int):
         self.model, self.plant, self.controller = model, plant, controller
         self.reset_every = int(reset_every or 0)
         self.source = loop_source(model, plant)
@@ -369,7 +439,9 @@ class CompiledLoop:
         progress: Callable[[int], None] | None = None,
     ) -> CompiledRun:
         """The loops of the samples x0 (N, n), y0 (N, r), ``chunk_size`` samples per call
-        (``progress`` gets steps × chunks done, as the NumPy sweep's)."""
+        (fewer with input noise: its w[k] of a call's samples are drawn for every step at
+        once, at most :data:`NOISE_BYTES`); ``progress`` gets the steps × chunks done of
+        the NumPy sweep's count."""
         ref = self.controller.reference
         steps = self.controller.steps
 
@@ -394,38 +466,60 @@ class CompiledLoop:
         K = c(self.controller.K)
         VR, ZR = c(np.reshape(ref.v, (len(ref.v), -1))), c(ref.z)
         FR = c(np.reshape(ref.flat, (len(ref.flat), -1)))
-        dt = float(self.model.h) / self.plant.substeps
-        for ci, s in enumerate(range(0, N, int(chunk_size))):
-            e = min(N, s + int(chunk_size))
+        pl = self.plant
+        dt = float(self.model.h) / pl.substeps
+        size = int(chunk_size)
+        if pl.noisy:
+            size = min(size, max(LANES, NOISE_BYTES // (8 * max(1, steps) * pl.m)))
+        total = steps * -(-N // int(chunk_size))  # the NumPy sweep's steps × chunks
+        for s in range(0, N, size):
+            e = min(N, s + size)
+            P, W = np.zeros((e - s, pl.q)), np.zeros((e - s, 0, pl.m))
+            H = np.zeros((e - s, pl.delay, pl.m))  # the delay line u[k − d .. k − 1] (slot k mod d)
+            if pl.bind is not None:
+                bound = pl.bind(np.arange(s, e))  # a function of the indices alone
+                P = c(np.reshape(bound.p, (e - s, pl.q)))
+                if pl.noisy:
+                    W = np.array(np.stack([bound.noise.at(k) for k in range(steps)], axis=1), order="C")
             self.fn(
-                X0[s:e], Y0[s:e], K, VR, ZR, FR, dt, self.plant.substeps, steps, self.reset_every,
+                X0[s:e], Y0[s:e], K, VR, ZR, FR, dt, pl.substeps, steps, self.reset_every,
                 int(tail_from), int(prev_from), out.stop[s:e], out.exit_step[s:e], out.steps_completed[s:e],
                 out.tracking_error_final[s:e], out.relative_error_max[s:e], out.flatness_residual_max[s:e],
                 out.tracking_error_max[s:e], out.tracking_error_initial[s:e], out.tracking_error_window_max[s:e],
-                out.tracking_error_previous_window_max[s:e],
+                out.tracking_error_previous_window_max[s:e], P, W.reshape(e - s, -1, pl.m), H,
             )  # fmt: skip
             if progress is not None:
-                progress((ci + 1) * steps)
+                progress(total if e == N else steps * e // int(chunk_size))
         return out
 
 
-def choose(loop: str, model: DiscreteModel, plant: object, *, per_sample: bool, sample_steps: int) -> str | None:
-    """None where the sweep runs compiled, else why it runs the NumPy loop. ``loop``:
-    ``"numpy"``; ``"compiled"`` (a :class:`ConfigError` saying why where it cannot);
-    ``"auto"``: compiled where it can and N·K ≥ :data:`AUTO_MIN_SAMPLE_STEPS`."""
+def choose(
+    loop: str,
+    model: DiscreteModel,
+    plant: object,
+    *,
+    bind: Callable[[np.ndarray], Any] | None,
+    sample_steps: int,
+) -> tuple[str | None, CompiledPlant | None]:
+    """(None, the plant) where the sweep runs compiled, else (why it runs the NumPy loop,
+    None). ``loop``: ``"numpy"``; ``"compiled"`` (a :class:`ConfigError` saying why where it
+    cannot); ``"auto"``: compiled where it can and N·K ≥ :data:`AUTO_MIN_SAMPLE_STEPS`."""
     if loop not in LOOPS:
         raise ConfigError(f"loop must be one of {LOOPS}, not {loop!r}")
     if loop == "numpy":
-        return "the NumPy loop was asked for"
+        return "the NumPy loop was asked for", None
     if loop == "auto" and sample_steps < AUTO_MIN_SAMPLE_STEPS:  # first: Numba is not even imported
-        return f"{sample_steps:,} sample-steps: below {AUTO_MIN_SAMPLE_STEPS:,}, compiling would not pay"
-    why = unsupported(model, plant, per_sample=per_sample)
-    if why is not None and loop == "compiled":
-        raise ConfigError(f"the compiled loop cannot run this sweep: {why}; use loop 'auto' or 'numpy'")
-    return why
+        return f"{sample_steps:,} sample-steps: below {AUTO_MIN_SAMPLE_STEPS:,}, compiling would not pay", None
+    cp = compiled_plant(plant, bind, model.h) if jit.available() else "no Numba"
+    why = unsupported(model, cp)
+    if why is not None:
+        if loop == "compiled":
+            raise ConfigError(f"the compiled loop cannot run this sweep: {why}; use loop 'auto' or 'numpy'")
+        return why, None
+    return None, cp
 
 
-def build(model: DiscreteModel, plant: BatchedPlant, controller: TrackingController, reset_every: int, loop: str):
+def build(model: DiscreteModel, plant: CompiledPlant, controller: TrackingController, reset_every: int, loop: str):
     """The :class:`CompiledLoop`, or None where Numba refuses the source and ``loop`` is
     ``"auto"`` (a :class:`ConfigError` where it is ``"compiled"``)."""
     try:
@@ -477,7 +571,7 @@ def compiled_sweep(
         tracking_error_final=run.tracking_error_final,
         relative_error_max=run.relative_error_max,
         flatness_residual_max=run.flatness_residual_max,
-        integrator=plant.info(model.h),
+        integrator=plant.info,
         tracking_error_max=run.tracking_error_max,
         tracking_error_initial=run.tracking_error_initial,
         tracking_error_window_max=run.tracking_error_window_max,
@@ -495,9 +589,11 @@ def compiled_sweep(
         if sel.size == 1 and count > 1:
             sel = np.concatenate([again, again])
         rec = [j for j, i in enumerate(again.tolist()) if i in set(record)]
+        glob = sel
+        rebind = None if plant.bind is None else (lambda idx: plant.bind(glob[idx]))  # the same samples' plants
         part = sweep(
-            model, plant, controller, out.x0[sel], out.y0[sel], reset_every=loop.reset_every, record=rec,
-            chunk_size=chunk_size, loop="numpy",
+            model, plant.nominal, controller, out.x0[sel], out.y0[sel], reset_every=loop.reset_every, record=rec,
+            chunk_size=chunk_size, bind=rebind, loop="numpy",
         )  # fmt: skip
         m = again.size
         for name in (

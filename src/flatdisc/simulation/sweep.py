@@ -242,8 +242,8 @@ def sweep(
     if loop != "numpy":
         from . import compiled_loop as cl
 
-        why = cl.choose(loop, model, plant, per_sample=bind is not None, sample_steps=count * steps)
-        fast = None if why is not None else cl.build(model, plant, controller, reset_every, loop)
+        why, compiled_plant = cl.choose(loop, model, plant, bind=bind, sample_steps=count * steps)
+        fast = None if why is not None else cl.build(model, compiled_plant, controller, reset_every, loop)
         if fast is not None:
             return cl.compiled_sweep(
                 fast, x0, y0, record=record, progress=progress, chunk_size=int(chunk_size), parameters=parameters
