@@ -422,7 +422,18 @@ class CompiledLoop:
     """The compiled loop of one model, plant and controller (compiled on construction,
     cached by its source)."""
 
-    def __init__(self, model: DiscreteModel, plant: CompiledPlant, controller: TrackingController, reset_every: int):
+    def __init__(
+        self,
+        model: DiscreteModel,
+        plant: CompiledPlant | BatchedPlant,
+        controller: TrackingController,
+        reset_every: int,
+    ):
+        if not isinstance(plant, CompiledPlant):  # a nominal batched RK4 plant
+            described = compiled_plant(plant, None, model.h)
+            if isinstance(described, str):
+                raise ConfigError(f"the compiled loop cannot run this plant: {described}")
+            plant = described
         self.model, self.plant, self.controller = model, plant, controller
         self.reset_every = int(reset_every or 0)
         self.source = loop_source(model, plant)
