@@ -1,6 +1,6 @@
 """flatdisc benchmark suite (a runnable script, not a test):
 
-    python benchmarks/bench.py [--quick] [--only step,c,run,sweep,symbolic] [--json PATH] [--targets]
+    python benchmarks/bench.py [--quick] [--only step,c,run,sweep,symbolic] [--json PATH] [--targets] [--readme]
 
 Prints a table and writes JSON (default benchmarks/results.json; with --quick
 benchmarks/quick-results.json). Every figure is
@@ -25,6 +25,10 @@ Times are the minimum over repeats (or the median for processes).
 ``--targets`` then runs the performance issue's target scripts (bench_startup, bench_newton,
 bench_sweep, bench_symbolic, bench_plant; each prints target | measured | baseline measured in
 the same run | ratio | met / not met) and prints their tables after this one.
+
+``--readme`` (with a full run) writes the tables into README.md between the lines
+``<!-- bench:begin -->`` and ``<!-- bench:end -->``: README's performance tables are this
+script's output, never typed by hand.
 """
 
 from __future__ import annotations
@@ -409,6 +413,7 @@ def main(argv=None) -> int:
         "--json", type=Path, default=None, help="where to write the results (default results.json, quick-results.json)"
     )
     parser.add_argument("--targets", action="store_true", help="also run the target scripts bench_*.py (minutes)")
+    parser.add_argument("--readme", action="store_true", help="write the tables into README.md (between its markers)")
     args = parser.parse_args(argv)
     sections = {"step": bench_step, "c": bench_c, "run": bench_run, "sweep": bench_sweep, "symbolic": bench_symbolic}
     res: dict = {
@@ -426,7 +431,8 @@ def main(argv=None) -> int:
         print(f"[bench] {name} …", file=sys.stderr, flush=True)
         res[name] = sections[name](args.quick)
         print(f"[bench] {name} done in {time.perf_counter() - t:.1f} s", file=sys.stderr, flush=True)
-    print(table(res))
+    tables = [table(res)]
+    print(tables[0])
     if args.json is None:
         # a smoke run must not overwrite the recorded full run
         args.json = HERE / ("quick-results.json" if args.quick else "results.json")
@@ -436,10 +442,33 @@ def main(argv=None) -> int:
         for script in TARGET_SCRIPTS:
             print(f"[bench] {script} …", file=sys.stderr, flush=True)
             out = subprocess.run([sys.executable, str(HERE / script)], capture_output=True, text=True)
-            print(
-                f"\n## {script}\n\n{out.stdout.strip()}" + ("" if out.returncode == 0 else f"\n(exit {out.returncode})")
+            text = f"`{script}`:\n\n{out.stdout.strip()}" + (
+                "" if out.returncode == 0 else f"\n(exit {out.returncode})"
             )
+            tables.append(text)
+            print(f"\n## {text}")
+    if args.readme:
+        if args.quick:
+            print("--readme: not with --quick (a smoke run's numbers do not go into README)", file=sys.stderr)
+            return 2
+        write_readme(tables)
     return 0
+
+
+README = HERE.parent / "README.md"
+BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
+
+
+def write_readme(tables: list[str]) -> None:
+    """README.md with the text between its bench markers replaced by ``tables``."""
+    text = README.read_text(encoding="utf-8")
+    start, end = text.find(BEGIN), text.find(END)
+    if start < 0 or end < start:
+        raise SystemExit(f"README.md has no {BEGIN} … {END} block")
+    stamp = f"(`python benchmarks/bench.py --targets --readme`, {time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores)"
+    body = "\n\n".join([stamp, *tables])
+    README.write_text(text[: start + len(BEGIN)] + "\n" + body + "\n" + text[end:], encoding="utf-8")
+    print(f"wrote the tables into {README}", file=sys.stderr)
 
 
 TARGET_SCRIPTS = ("bench_startup.py", "bench_newton.py", "bench_sweep.py", "bench_symbolic.py", "bench_plant.py")
