@@ -321,3 +321,17 @@ def test_codec_keeps_shared_objects_shared_and_refuses_the_rest():
         str(DROPPED)
     with pytest.raises(CacheIncomplete):
         DROPPED.free_symbols  # noqa: B018
+
+
+def test_an_edited_flatdisc_is_another_key(tmp_path):
+    """flatdisc's own source files are part of the key (an edited install keeps its version)."""
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "sub" / "b.py").write_text("y = 2\n")
+    (pkg / "sub" / "notes.txt").write_text("not source")
+    before = store.source_stamp(pkg)
+    (pkg / "sub" / "notes.txt").write_text("still not source")
+    assert store.source_stamp(pkg) == before
+    os.utime(pkg / "sub" / "b.py", ns=(10**18, 10**18))
+    assert store.source_stamp(pkg) != before

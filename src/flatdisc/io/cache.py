@@ -5,9 +5,11 @@ source), A_h, B_h, K, the discrete references, the plant's generated vector fiel
 - **Where**: ``$FLATDISC_CACHE_DIR`` if set, else the platform's user cache directory
   (``$XDG_CACHE_HOME/flatdisc`` or ``~/.cache/flatdisc`` on Linux,
   ``~/Library/Caches/flatdisc`` on macOS, ``%LOCALAPPDATA%\\flatdisc\\Cache`` on Windows).
-- **Key**: SHA-256 of the config file's bytes and name, flatdisc's version, Python's, and
-  those of NumPy, SciPy and SymPy (:func:`cache_key`): another version, or one changed
-  byte of the config, is another entry; the old one is never read again and is pruned.
+- **Key**: SHA-256 of the config file's bytes and name, flatdisc's version and the size and
+  modification time of each of its source files (an edited or reinstalled flatdisc with the
+  same version number is another flatdisc), Python's version, and those of NumPy, SciPy and
+  SymPy (:func:`cache_key`): another version, or one changed byte of the config, is another
+  entry; the old one is never read again and is pruned.
 - **Entry**: one file ``run-<key>.json``: a header line (format, key, SHA-256 of the
   payload) and the payload, JSON of data and generated source (:mod:`.codec`), never
   pickled objects. Written atomically (a temporary file renamed into place); an entry that
@@ -72,16 +74,40 @@ def _version(name: str) -> str:
         return "absent"
 
 
+def source_stamp(package: Path) -> str:
+    """SHA-256 of the relative path, size and modification time (ns) of every ``.py`` file
+    under ``package`` (a stat per file, no reading)."""
+    h = hashlib.sha256()
+    stack = [package]
+    files: list[tuple[str, int, int]] = []
+    while stack:
+        folder = stack.pop()
+        try:
+            entries = list(os.scandir(folder))
+        except OSError:
+            continue
+        for e in entries:
+            if e.is_dir(follow_symlinks=False) and e.name != "__pycache__":
+                stack.append(Path(e.path))
+            elif e.name.endswith(".py"):
+                st = e.stat()
+                files.append((os.path.relpath(e.path, package), st.st_size, st.st_mtime_ns))
+    for rel, size, mtime in sorted(files):
+        h.update(f"{rel}\0{size}\0{mtime}\0".encode())
+    return h.hexdigest()
+
+
 def cache_key(kind: str, content: bytes, name: str, version: str) -> str:
     """The hex SHA-256 of ``kind`` (what is cached), the config's bytes and file name
-    (a config without ``name`` is named after its file), flatdisc's ``version`` and the
-    versions of Python, NumPy, SciPy and SymPy."""
+    (a config without ``name`` is named after its file), flatdisc's ``version`` and
+    :func:`source_stamp` of its package, and the versions of Python, NumPy, SciPy and SymPy."""
     h = hashlib.sha256()
     parts = [
         f"flatdisc-cache/{FORMAT}",
         kind,
         name,
         version,
+        source_stamp(Path(__file__).resolve().parent.parent),
         sys.implementation.name,
         ".".join(map(str, sys.version_info[:3])),
         *(f"{d}={_version(d)}" for d in _DEPENDENCIES),
