@@ -191,3 +191,11 @@ def test_a_sweep_tracks_the_plan_of_a_config_whose_reference_is_its_plan():
     res = fd.sweep(EXAMPLES / "kincar.toml", samples=3, radius=0.01, check=0, progress=False)
     assert res.status == ["complete"] * 3 and res.verdict == ["converged"] * 3
     assert res.to_dict()["loop"] == {"kind": "numpy"}
+
+
+def test_a_cluster_runs_the_numpy_loop():
+    """The workers of a distributed sweep run the NumPy loop: forcing the compiled one there
+    is refused before any cluster is started."""
+    pytest.importorskip("distributed")
+    with pytest.raises(ConfigError, match="in this process only"):
+        fd.sweep(samples=4, check=0, progress=False, scheduler="local:1", loop="compiled")
