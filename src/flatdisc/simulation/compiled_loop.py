@@ -39,7 +39,7 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -52,6 +52,9 @@ from ..scheme.tolerances import DENOMINATOR_MIN
 from .batched_plant import BatchedPlant, BoundPlant, ParametricPlant
 from .loop import MODEL_BLOW_UP
 from .plant import BLOW_UP
+
+if TYPE_CHECKING:
+    from .sweep import SweepResult
 
 LOOPS = ("auto", "numpy", "compiled")
 
@@ -530,7 +533,9 @@ def choose(
     return None, cp
 
 
-def build(model: DiscreteModel, plant: CompiledPlant, controller: TrackingController, reset_every: int, loop: str):
+def build(
+    model: DiscreteModel, plant: CompiledPlant, controller: TrackingController, reset_every: int, loop: str
+) -> CompiledLoop | None:
     """The :class:`CompiledLoop`, or None where Numba refuses the source and ``loop`` is
     ``"auto"`` (a :class:`ConfigError` where it is ``"compiled"``)."""
     try:
@@ -551,7 +556,7 @@ def compiled_sweep(
     progress: Callable[[int], None] | None,
     chunk_size: int,
     parameters: np.ndarray | None,
-):
+) -> SweepResult:
     """:func:`~.sweep.sweep` by the compiled loop: every sample compiled, then the samples
     it stopped and the recorded ones (their signals) run again by the NumPy loop, whose
     results they keep (status, step, reason, code, figures of merit, signals)."""
