@@ -300,9 +300,10 @@ def test_systems_and_certificates_refuse_text():
 
 def test_no_sympify_or_eval_of_text_in_the_sources():
     """The sources call neither eval/exec nor SymPy's text parsers (sympify, parse_expr,
-    S("…")); the one exec is scheme/codegen.py's, of code printed from SymPy expressions
+    S("…")); the one exec is flatdisc/generated.py's, of code printed from SymPy expressions
     whose symbols are all renamed to safe local names first (Program.assign refuses any
-    other symbol, whose name would be user text)."""
+    other symbol, whose name would be user text), or of such code read back from the run
+    cache (whose decoder builds only flatdisc's own classes)."""
     root = Path(fd.__file__).parent
     bad = re.compile(r"\b(sympify|parse_expr|eval|exec)\s*\(|\bsp\.S\(|\bsympy\.S\(|\bS\(\s*['\"]")
     hits = [
@@ -311,7 +312,7 @@ def test_no_sympify_or_eval_of_text_in_the_sources():
         for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
         if bad.search(line) and not line.lstrip().startswith("#")
     ]
-    hits = [h for h in hits if not h.startswith("scheme/codegen.py") or "exec(compile(src" not in h]
+    hits = [h for h in hits if not h.startswith("generated.py") or "exec(compile(src" not in h]
     assert not hits, "\n".join(hits)
 
 

@@ -227,9 +227,9 @@ class Decoder:
             if tag == "$fn":
                 self._namespaces[key] = compile_functions(text, filename)
             else:
-                namespace = {n: getattr(math, n) for n in dir(math) if not n.startswith("_")}
-                exec(compile(text, filename, "exec"), namespace)  # lambdify's source over math, as stored
-                self._namespaces[key] = namespace
+                # lambdify's source over the math module, as stored
+                names = {n: getattr(math, n) for n in dir(math) if not n.startswith("_")}
+                self._namespaces[key] = compile_functions(text, filename, names)
         fn = self._namespaces[key].get(name)
         if not isinstance(fn, types.FunctionType):
             raise ValueError(f"malformed cache entry (no function {name!r})")

@@ -16,6 +16,8 @@ from collections.abc import Callable
 from functools import cache
 from typing import Any
 
+from ..generated import compile_functions
+
 DISABLE_ENV = "FLATDISC_NO_NUMBA"
 
 
@@ -52,8 +54,7 @@ def njit_source(
     numba = _numba()
     if numba is None:
         raise RuntimeError("Numba is not available (pip install 'flatdisc[numba]', and FLATDISC_NO_NUMBA unset)")
-    namespace: dict[str, Any] = {"math": math, "nan": math.nan, "inf": math.inf}
-    exec(compile(src, filename, "exec"), namespace)  # our own generated code
+    namespace = compile_functions(src, filename, {"math": math, "nan": math.nan, "inf": math.inf})
     out: dict[str, Callable] = {}
     for name in names:
         sig = (signatures or {}).get(name)
