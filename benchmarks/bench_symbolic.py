@@ -8,8 +8,8 @@ n/2 states, z_j = x_j + sin x_{j−1}) at n = 16, 32, 48, 64, and of the integra
 x_i' = x_{i+1}, x_n' = u at n = 32, 64, each size in a fresh process after a warm-up at
 n = 4 (import and code-generation start-up are not counted). The target is the growth
 t(64)/t(32) ≤ 4.5 (n² growth gives 4, n³ gives 8). The baseline is the code before the
-change (closed_form.py and verify.py at :data:`BASE`, the rest of the tree as it is),
-measured in the same run at n = 16, 32 (and 64 with ``--old-64``: about 1–4 minutes on
+change (the package as it was at :data:`BASE`, whole: later changes of other modules would not
+fit its closed_form.py and verify.py), measured in the same run at n = 16, 32 (and 64 with ``--old-64``: about 1–4 minutes on
 its own on a shared 2-core machine). Times are the CPU time of the process (the work is
 single-threaded; on a shared machine wall time also counts the other users, and is in
 the JSON as ``wall``). Small sizes are the median of 3 processes, 48 and 64 one process
@@ -19,12 +19,13 @@ each. Prints one Markdown table; progress on stderr.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -32,7 +33,6 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 BASE = "2d1d1f9"  # the last commit before issue 15's symbolic changes
-OLD_FILES = ("src/flatdisc/scheme/closed_form.py", "src/flatdisc/certificate/verify.py")
 TARGET = 4.5
 
 
@@ -76,20 +76,16 @@ def worker(family: str, n: int) -> dict:
 
 
 def _old_tree(tmp: Path) -> Path | None:
-    """A copy of the imported package with the files of :data:`BASE` (None without git)."""
-    import flatdisc
-
-    pkg = Path(flatdisc.__file__).resolve().parent
-    dst = tmp / "src" / "flatdisc"
-    shutil.copytree(pkg, dst, ignore=shutil.ignore_patterns("__pycache__"))
-    for rel in OLD_FILES:
-        try:
-            text = subprocess.run(
-                ["git", "-C", str(ROOT), "show", f"{BASE}:{rel}"], check=True, capture_output=True, text=True
-            ).stdout
-        except (OSError, subprocess.CalledProcessError):
-            return None
-        (tmp / rel).write_text(text)
+    """The package as it was at :data:`BASE` (the whole of ``src/flatdisc``, so that its
+    modules fit together; None without git)."""
+    try:
+        archive = subprocess.run(
+            ["git", "-C", str(ROOT), "archive", "--format=tar", BASE, "src/flatdisc"], check=True, capture_output=True
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(tmp, filter="data")
     return tmp / "src"
 
 
