@@ -8,7 +8,7 @@ The seed example with its horizon cut to K steps (default 10). Measured in this 
   at N = 10⁴ and N = 10⁵, median of R runs: chunked (the default chunk size) and, as the
   baseline, the whole batch at once (chunk size N, the loop before issue 15). Target:
   cost(10⁵)/cost(10⁴) ≤ 1.1 in the same run;
-- peak memory (``ru_maxrss`` of a fresh process, and the ``tracemalloc`` peak of its
+- peak memory (the peak resident set (VmHWM) of a fresh process, and the ``tracemalloc`` peak of its
   sweep and write) of ``flatdisc.sweep(..., samples=10⁵).write(out)``: the shipped path
   (chunked, CSV streamed, sweep.json bounded) against the path before issue 15 (one batch,
   the CSV built as one text, one JSON record per sample). Target ≤ 300 MiB;
@@ -111,7 +111,12 @@ else:  # before issue 15: one batch, the CSV as one text, every per-sample recor
 wall = time.perf_counter() - t
 _, peak = tracemalloc.get_traced_memory()
 tracemalloc.stop()
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+# the peak resident set of this process image: VmHWM (ru_maxrss on Linux keeps the peak of
+# the parent forked before exec, which is the benchmark's own after its big timing runs)
+try:
+    rss = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:")) / 1024
+except (OSError, StopIteration):
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
 print(json.dumps({"rss_mib": rss, "traced_mib": peak / 2**20, "seconds": wall,
                   "json_bytes": (out / "sweep.json").stat().st_size, "csv_bytes": (out / "sweep.csv").stat().st_size}))
 """
@@ -268,7 +273,7 @@ def main(argv=None) -> int:
             "",
         ),
         (
-            "peak memory (ru_maxrss) at 10⁵ ≤ 300 MiB",
+            "peak memory (VmHWM) at 10⁵ ≤ 300 MiB",
             f"{new['rss_mib']:.0f} MiB",
             f"{old['rss_mib']:.0f} MiB (one batch, whole CSV, full JSON)",
             f"{new['rss_mib'] / old['rss_mib']:.2f}",
