@@ -58,7 +58,7 @@ def _draw(result: SweepResult, name: str) -> Callable[[Figure], None]:
                     e = int(np.floor(hi))
                     ax.hist(vals / 10.0**e, bins=30, color="C0")
                     ax.xaxis.set_major_locator(MaxNLocator(5))
-                    label = rf"{label} [$\times 10^{{{e}}}$]"
+                    label = label + "\n" + rf"[$\times 10^{{{e}}}$]"  # its own line: the label fills the panel
             else:
                 ax.text(0.5, 0.5, "no complete samples", ha="center", va="center", transform=ax.transAxes)
             ax.set_xlabel(label)
