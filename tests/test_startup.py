@@ -138,3 +138,18 @@ def test_linear_pair_without_scipy_signal_is_cont2discrete_bit_for_bit(method):
         A_h, B_h = scipy_pair(A, B, h, method, **options)
         A_ref, B_ref, *_ = cont2discrete((A, B, np.zeros((1, n)), np.zeros((1, m))), h, method=method, **options)
         assert np.array_equal(A_h, A_ref) and np.array_equal(B_h, B_ref)
+
+
+def test_the_console_script_skips_the_teardown_only_where_nothing_waits():
+    """flatdisc_console._exit_now ends the process at once with the command's code (its
+    output flushed), and declines (returns) while another thread still runs."""
+    quick = "import flatdisc_console as c\nprint('flushed', end='')\nc._exit_now(3)\nprint('not reached')"
+    out = subprocess.run([sys.executable, "-c", quick], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 3 and out.stdout == "flushed"
+    waits = (
+        "import threading, time, flatdisc_console as c\n"
+        "t = threading.Thread(target=time.sleep, args=(0.3,)); t.start()\n"
+        "c._exit_now(3)\nprint('declined')"
+    )
+    out = subprocess.run([sys.executable, "-c", waits], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "declined"

@@ -55,7 +55,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     # default handler) would otherwise end the process silently by the signal
     with contextlib.suppress(ValueError, OSError):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if argv is None:  # the console script itself (not a caller's in-process main([...]))
+        _exit_now(code)
     return code
+
+
+def _exit_now(code: int) -> None:
+    """End the process at once with ``code``, without the interpreter's teardown (freeing
+    every module of NumPy, SciPy, SymPy and matplotlib: 50–150 ms, longer than some
+    commands): every file the command writes is complete and closed when it returns, and
+    standard output and error are flushed here. Not where something still runs or waits for
+    the end of the process: other threads, Dask (its cluster's clean-up), coverage
+    measurement, or a stream that cannot be flushed (then the usual exit reports it)."""
+    import os
+    import threading
+
+    if any(t is not threading.main_thread() and not t.daemon for t in threading.enumerate()):
+        return
+    if any(m in sys.modules for m in ("distributed", "coverage", "multiprocessing.pool")):
+        return
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:  # None: started with the descriptor closed
+                stream.flush()
+    except (OSError, ValueError, AttributeError):
+        return
+    os._exit(code)
 
 
 def interrupt_handled() -> None:
