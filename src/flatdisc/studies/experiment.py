@@ -202,9 +202,7 @@ def build_setup(problem: Problem, *, allow_unstable: bool = False) -> RunSetup:
     from ..figures.text import shorten
     from ..maps.names import scheme_name
     from ..model.display import shown_latex, shown_text
-    from ..planning.plan import plan
     from ..simulation.chart_diagnosis import check_initial_state
-    from .plan import plan_reference
 
     lazy_sp = _sympy()
     vc, model, K, eigs = prepare(problem, allow_unstable=allow_unstable)
@@ -212,6 +210,9 @@ def build_setup(problem: Problem, *, allow_unstable: bool = False) -> RunSetup:
     steps = int(round(sim.horizon / problem.h))  # a multiple of h: checked by the loader
     try:
         if problem.reference_plan:  # [reference] plan = true: the [plan] table's plan
+            from ..planning.plan import plan
+            from .plan import plan_reference
+
             ref = plan_reference(plan(model, problem.plan), model, steps)
         else:
             ref = discrete_reference(model.linear, vc.structure, problem.reference, problem.time, steps)
