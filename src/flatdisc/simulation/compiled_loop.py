@@ -560,7 +560,7 @@ def compiled_sweep(
     """:func:`~.sweep.sweep` by the compiled loop: every sample compiled, then the samples
     it stopped and the recorded ones (their signals) run again by the NumPy loop, whose
     results they keep (status, step, reason, code, figures of merit, signals)."""
-    from .sweep import COMPLETE, SweepResult, _Tracking, sweep, verdicts
+    from .sweep import COMPLETE, SweepResult, _Tracking, sweep, with_verdicts
 
     model, plant, controller = loop.model, loop.plant, loop.controller
     count, steps = len(x0), controller.steps
@@ -622,14 +622,7 @@ def compiled_sweep(
             out.status[i], out.reason[i] = part.status[j], part.reason[j]
         out.errors = {int(again[j]): e for j, e in part.errors.items() if j < m}
         out.signals = {int(again[j]): s for j, s in part.signals.items() if j < m}
-    out.verdict = verdicts(
-        out.status,
-        flat_ref,
-        out.tracking_error_initial,
-        out.tracking_error_window_max,
-        out.tracking_error_previous_window_max,
-    )
-    out.parameters = np.zeros((count, 0)) if parameters is None else np.asarray(parameters, dtype=float)
+    out = with_verdicts(out, flat_ref, parameters)
     out.loop = {
         "kind": "compiled",
         "samples_compiled": int(count - again.size),

@@ -275,6 +275,12 @@ def sweep(
     out.tracking_error_previous_window_max = np.concatenate(
         [t.previous()[: len(p.status)] for t, p in zip(tracks, parts, strict=True)]
     )
+    return with_verdicts(out, flat_ref, parameters)
+
+
+def with_verdicts(out: SweepResult, flat_ref: np.ndarray, parameters: np.ndarray | None) -> SweepResult:
+    """``out`` with its per-sample verdicts (from its status and tracking-error windows) and
+    its drawn parameters ((N, 0) without mismatch), as both loops finish a sweep."""
     out.verdict = verdicts(
         out.status,
         flat_ref,
@@ -282,7 +288,7 @@ def sweep(
         out.tracking_error_window_max,
         out.tracking_error_previous_window_max,
     )
-    out.parameters = np.zeros((count, 0)) if parameters is None else np.asarray(parameters, dtype=float)
+    out.parameters = np.zeros((len(out.status), 0)) if parameters is None else np.asarray(parameters, dtype=float)
     return out
 
 
