@@ -20,7 +20,7 @@ from .. import __version__
 from ..examples_path import bundled_example
 from ..io.cache import cache_key, entry_path, load_entry, store_entry
 from ..io.codec import CacheIncomplete, NotCacheable
-from ..studies.experiment import RunSetup, build_setup, run_setup
+from ..studies.experiment import RunSetup, run_experiment, run_setup
 from ._common import Config, as_problem
 from ._run import RunResult
 
@@ -64,17 +64,18 @@ def cached_run(config: Config | None, *, allow_unstable: bool, progress: bool, c
     t0 = time.perf_counter()
     problem = as_problem(config, default_seed=True)
     load_seconds = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    setup = build_setup(problem, allow_unstable=allow_unstable)
-    status = "off"
-    if key is not None:
+    status = ["off"]
+
+    def store(setup: RunSetup) -> None:
         try:
-            status = f"miss, stored ({store_entry(KIND, key, setup)})"
+            status[0] = f"miss, stored ({store_entry(KIND, key, setup)})"
         except (NotCacheable, OSError, ValueError, RecursionError) as exc:
-            status = f"miss, not stored: {exc}"
+            status[0] = f"miss, not stored: {exc}"
             if isinstance(exc, OSError):  # the cache directory cannot be written: say so, once per run
                 print(f"flatdisc: warning: the cache was not written ({exc})", file=sys.stderr)
-    build = time.perf_counter() - t1
-    exp = run_setup(setup, allow_unstable=allow_unstable, progress=progress)
-    exp.timings = {"load": load_seconds, "verify_and_build": build, **exp.timings}
-    return RunResult(exp, cache=status)
+
+    exp = run_experiment(
+        problem, allow_unstable=allow_unstable, progress=progress, built=None if key is None else store
+    )
+    exp.timings = {"load": load_seconds, **exp.timings}
+    return RunResult(exp, cache=status[0])

@@ -118,19 +118,15 @@ def cache_key(kind: str, content: bytes, name: str, version: str) -> str:
     return h.hexdigest()
 
 
-def _entry(directory: Path, kind: str, key: str) -> Path:
-    return directory / f"{kind}-{key}.json"
-
-
 def entry_path(kind: str, key: str, directory: Path | None = None) -> Path:
     """Where the entry of ``key`` is (or would be) stored."""
-    return _entry(directory or cache_dir(), kind, key)
+    return (directory or cache_dir()) / f"{kind}-{key}.json"
 
 
 def load_entry(kind: str, key: str, directory: Path | None = None) -> Any | None:
     """The cached value of ``key``, or None where there is no entry or it is unusable
     (unreadable, corrupt, another key or format, or not decodable)."""
-    path = _entry(directory or cache_dir(), kind, key)
+    path = entry_path(kind, key, directory)
     try:
         raw = path.read_bytes()
     except OSError:
@@ -165,7 +161,7 @@ def store_entry(kind: str, key: str, value: Any, directory: Path | None = None) 
     header = json.dumps({"format": FORMAT, "key": key, "sha256": hashlib.sha256(payload).hexdigest()})
     directory = directory or cache_dir()
     directory.mkdir(parents=True, exist_ok=True)
-    path = _entry(directory, kind, key)
+    path = entry_path(kind, key, directory)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     try:
         with os.fdopen(fd, "wb") as fh:

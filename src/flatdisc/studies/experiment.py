@@ -20,6 +20,7 @@ from ..errors import ConfigError
 from ..figures.labels import block_label, circle_angle, zxy_angles
 from ..io.files import csv_text, json_text, write_files
 from ..io.progress import Progress
+from ..lazy_import import sympy as sp  # the symbolic side (build_setup) only
 from ..model.manifold import StateSpace
 from ..scheme.lifted import DiscreteModel
 from ..simulation.closed_loop import ClosedLoopResult, simulate
@@ -204,7 +205,6 @@ def build_setup(problem: Problem, *, allow_unstable: bool = False) -> RunSetup:
     from ..model.display import shown_latex, shown_text
     from ..simulation.chart_diagnosis import check_initial_state
 
-    lazy_sp = _sympy()
     vc, model, K, eigs = prepare(problem, allow_unstable=allow_unstable)
     sim = problem.simulation
     steps = int(round(sim.horizon / problem.h))  # a multiple of h: checked by the loader
@@ -247,8 +247,8 @@ def build_setup(problem: Problem, *, allow_unstable: bool = False) -> RunSetup:
         labels={
             "title": f"{shorten(problem.name)}: {scheme_name(problem.map)}, h = {problem.h:g} s, "
             f"{reset_text(sim.reset_every, problem.h)}",
-            "state_names": [lazy_sp.latex(s) for s in system.states],
-            "input_names": [lazy_sp.latex(s) for s in system.inputs],
+            "state_names": [sp.latex(s) for s in system.states],
+            "input_names": [sp.latex(s) for s in system.inputs],
             "flat_names": [shown_latex(e, params) for e in vc.flat_outputs],
             "state_units": problem.state_units,
             "input_units": problem.input_units,
@@ -262,17 +262,10 @@ def build_setup(problem: Problem, *, allow_unstable: bool = False) -> RunSetup:
     return setup
 
 
-def _sympy():
-    import sympy
-
-    return sympy
-
-
 def _flat_match(space: StateSpace, states, flat_outputs) -> tuple:
     """What each flat output is in the figure's panels: a state, one of the Z-X-Y angles of
     an SO3 block (roll asin R32, pitch atan2(−R31, R33), yaw atan2(−R12, R22)), the angle
     atan2(s, c) of an S¹ block, or None (compared as expressions, after expansion)."""
-    sp = _sympy()
     targets: dict = {s: ("state", i) for i, s in enumerate(states)}
     for b, blk in enumerate(space.blocks):
         q = blk.states
@@ -308,10 +301,20 @@ def run_setup(
     return Experiment(setup, result, timings, check, cached=cached)
 
 
-def run_experiment(problem: Problem, *, allow_unstable: bool = False, progress: bool = True) -> Experiment:
-    """Run the closed loop described by ``problem`` (:func:`build_setup`, then :func:`run_setup`)."""
+def run_experiment(
+    problem: Problem,
+    *,
+    allow_unstable: bool = False,
+    progress: bool = True,
+    built: Callable[[RunSetup], None] | None = None,
+) -> Experiment:
+    """Run the closed loop described by ``problem`` (:func:`build_setup`, then :func:`run_setup`);
+    ``built(setup)`` is called in between, before the loop changes anything (the run cache
+    stores the setup there)."""
     t0 = time.perf_counter()
     setup = build_setup(problem, allow_unstable=allow_unstable)
+    if built is not None:
+        built(setup)
     build = time.perf_counter() - t0
     exp = run_setup(setup, allow_unstable=allow_unstable, progress=progress)
     exp.timings = {"verify_and_build": build, **exp.timings}
