@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..generated import NAMESPACE, compile_functions  # noqa: F401 - NAMESPACE is part of this module's interface
+from ..generated import compile_functions
 from ..lazy_import import sympy as sp  # the printing side only: compiled functions run without SymPy
 
 MAX_PRODUCT_POWER = 16  # x**k for integer 2 ≤ |k| ≤ this is written as a product
