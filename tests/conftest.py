@@ -25,6 +25,18 @@ def _no_run_cache():
 
 
 @pytest.fixture
+def no_numba(monkeypatch):
+    """Numba switched off (FLATDISC_NO_NUMBA=1) for the test, its cached lookup cleared."""
+    from flatdisc.scheme import jit
+
+    monkeypatch.setenv(jit.DISABLE_ENV, "1")
+    jit._numba.cache_clear()
+    yield
+    monkeypatch.delenv(jit.DISABLE_ENV)
+    jit._numba.cache_clear()
+
+
+@pytest.fixture
 def cli(capsys) -> Callable[..., tuple[int, str, str]]:
     """``cli("run", "--json", …)``: run ``flatdisc`` in-process; (exit code, stdout, stderr)."""
 

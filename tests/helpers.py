@@ -5,6 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 
+def chart_points(model, count: int, spread: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` states ξ within ``spread``·(1 + |ξ₀|) of the model's operating point and
+    inputs v in [−2, 2], drawn with ``default_rng(seed)``."""
+    rng = np.random.default_rng(seed)
+    op = np.array(model.operating_point, dtype=float)
+    xi = op + spread * rng.uniform(-1, 1, size=(count, model.n_xi)) * (1 + np.abs(op))
+    v = rng.uniform(-2, 2, size=(count, model.n_v))
+    return xi, v
+
+
 def brunovsky(kappa):
     """(A, B) in Brunovsky form with chain lengths kappa."""
     n, m = sum(kappa), len(kappa)

@@ -133,15 +133,6 @@ def test_uncertainty_parameters_delay_and_noise_compiled():
     np.testing.assert_array_equal(b.trajectories[0], a.trajectories[0])  # the checked sample: NumPy's
 
 
-@pytest.fixture
-def no_numba(monkeypatch):
-    monkeypatch.setenv(jit.DISABLE_ENV, "1")
-    jit._numba.cache_clear()
-    yield
-    monkeypatch.delenv(jit.DISABLE_ENV)
-    jit._numba.cache_clear()
-
-
 def test_auto_compiles_large_sweeps_only(monkeypatch):
     pytest.importorskip("numba")
     small = fd.sweep(samples=5, check=1, progress=False)  # 1,000 sample-steps

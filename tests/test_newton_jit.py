@@ -21,6 +21,8 @@ import flatdisc as fd  # noqa: E402
 from flatdisc.cli import bundled_example  # noqa: E402
 from flatdisc.scheme import jit, newton_jit  # noqa: E402
 
+from .helpers import chart_points  # noqa: E402
+
 AIRCRAFT = Path(__file__).parent / "data" / "aircraft3d.toml"
 RTOL = 1e-12
 SINGULAR = {6: [(3, 0.0), (4, np.pi / 2)], 8: [(6, 0.0), (4, np.pi / 2)]}  # aircraft3d, crane: (index, value)
@@ -38,14 +40,6 @@ def model(request) -> fd.DiscreteModel:
     return model
 
 
-def _points(model: fd.DiscreteModel, count: int, spread: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    op = np.array(model.operating_point, dtype=float)
-    xi = op + spread * rng.uniform(-1, 1, size=(count, model.n_xi)) * (1 + np.abs(op))
-    v = rng.uniform(-2, 2, size=(count, model.n_v))
-    return xi, v
-
-
 def _numpy_batch(kern, xi, v) -> tuple[np.ndarray, np.ndarray]:
     """The NumPy batched iteration of the same kernel (the compiled hook switched off)."""
     with newton_jit.numpy_only():
@@ -57,7 +51,7 @@ def _close(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def test_compiled_batch_equals_numpy_batch_in_the_chart(model):
-    xi, v = _points(model, 500, 0.05, seed=1)
+    xi, v = chart_points(model, 500, 0.05, seed=1)
     kern = model.scheme.kernel().newton
     out, ok = kern.batch(xi, v)  # compiled
     ref, ref_ok = _numpy_batch(kern, xi, v)
@@ -77,7 +71,7 @@ def test_rejections_are_the_numpy_batchs_and_phi_inverse_decides_them(model):
     """Far from the operating point and at singular DΦ (domain errors and divisions by zero
     give NaN/inf in compiled code): the same samples rejected as by the NumPy batch, NaN
     there, and step_masked gives PhiInverse's ξ⁺, ok and codes sample by sample."""
-    xi, v = _points(model, 300, 0.5, seed=3)
+    xi, v = chart_points(model, 300, 0.5, seed=3)
     v = v * 50.0
     for (k, value), rows in zip(SINGULAR[model.n_xi], (slice(0, None, 5), slice(2, None, 7)), strict=True):
         xi[rows, k] = value
@@ -96,7 +90,7 @@ def test_rejections_are_the_numpy_batchs_and_phi_inverse_decides_them(model):
 
 
 def test_non_contiguous_and_read_only_inputs(model):
-    xi, v = _points(model, 50, 0.05, seed=4)
+    xi, v = chart_points(model, 50, 0.05, seed=4)
     kern = model.scheme.kernel().newton
     out, ok = kern.batch(xi, v)
     xf = np.asfortranarray(xi)
@@ -140,22 +134,13 @@ def test_compiles_once_the_work_would_have_paid_for_it(monkeypatch):
     assert _Fake.calls == 2 and (out == 7.0).all() and ok.all()
 
 
-@pytest.fixture
-def no_numba(monkeypatch):
-    monkeypatch.setenv(jit.DISABLE_ENV, "1")
-    jit._numba.cache_clear()
-    yield
-    monkeypatch.delenv(jit.DISABLE_ENV)
-    jit._numba.cache_clear()
-
-
 def test_flatdisc_no_numba_takes_the_numpy_batch(no_numba, monkeypatch):
     assert not jit.available()
     problem = fd.load(AIRCRAFT)
     model = fd.discretize(fd.verify(problem.system, problem.certificate), problem.map, problem.h)
     kern = model.scheme.kernel().newton
     monkeypatch.setattr(newton_jit, "JIT_AFTER", 0)  # would compile at once if Numba were on
-    xi, v = _points(model, 200, 0.05, seed=5)
+    xi, v = chart_points(model, 200, 0.05, seed=5)
     X, V = xi.copy(), v.copy()
     out, ok = np.full((200, 6), -1.0), np.zeros(200, dtype=bool)
     assert not newton_jit.run(kern, X, V, out, ok) and (out == -1.0).all()

@@ -22,6 +22,8 @@ from flatdisc.errors import ChartError
 from flatdisc.scheme.inverse import PhiInverse
 from flatdisc.scheme.kernel import _Elimination
 
+from .helpers import chart_points
+
 AIRCRAFT = Path(__file__).parent / "data" / "aircraft3d.toml"
 NEWTON_EXAMPLES = ["crane", "kincar", "pvtol", "trailer", "unicycle"]
 RTOL = 1e-12
@@ -37,14 +39,6 @@ def _model(name: str) -> fd.DiscreteModel:
 @pytest.fixture(scope="module", params=["aircraft3d", "crane"])
 def model(request) -> fd.DiscreteModel:
     return _model(request.param)
-
-
-def _points(model: fd.DiscreteModel, count: int, spread: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    op = np.array(model.operating_point, dtype=float)
-    xi = op + spread * rng.uniform(-1, 1, size=(count, model.n_xi)) * (1 + np.abs(op))
-    v = rng.uniform(-2, 2, size=(count, model.n_v))
-    return xi, v
 
 
 def _reference(model: fd.DiscreteModel, xi: np.ndarray, v: np.ndarray):
@@ -63,7 +57,7 @@ def test_the_examples_take_the_fused_newton_kernel(model):
 
 
 def test_fused_batch_equals_phi_inverse_to_rounding(model):
-    xi, v = _points(model, 400, 0.05, seed=1)
+    xi, v = chart_points(model, 400, 0.05, seed=1)
     ref, ref_ok, ref_code = _reference(model, xi, v)
     out, ok = model.scheme.kernel().newton.batch(xi, v)
     assert ref_ok.all() and ok.all()  # near the operating point: all decided by the kernel
@@ -74,7 +68,7 @@ def test_fused_batch_equals_phi_inverse_to_rounding(model):
 
 
 def test_fused_point_equals_phi_inverse_to_rounding(model):
-    xi, v = _points(model, 30, 0.05, seed=2)
+    xi, v = chart_points(model, 30, 0.05, seed=2)
     kern = model.scheme.kernel().newton
     for x, u in zip(xi, v, strict=True):
         fast = kern.point(x, u)
@@ -87,7 +81,7 @@ def test_fused_point_equals_phi_inverse_to_rounding(model):
 def test_codes_on_failures_are_phi_inverses(model):
     """Far from the operating point many samples leave the chart: step_masked gives the
     same codes as PhiInverse sample by sample, and the same ξ⁺ where it succeeds."""
-    xi, v = _points(model, 300, 0.5, seed=3)
+    xi, v = chart_points(model, 300, 0.5, seed=3)
     v = v * 50.0
     # singular DΦ at the guess: zero airspeed / zero rope force, a vertical path / rope
     for (k, value), rows in zip(SINGULAR[model.n_xi], (slice(0, None, 5), slice(2, None, 7)), strict=True):
@@ -111,7 +105,7 @@ def test_the_kernel_reads_the_inverses_limits(model):
     """A PhiInverse with one iteration allowed: the kernel built for it stops as it does."""
     inv = model.inverse
     one = model.with_inverse(PhiInverse(inv.phi_fn, inv.jac_fn, model.z_syms, None, maxiter=1))
-    xi, v = _points(model, 200, 0.05, seed=4)
+    xi, v = chart_points(model, 200, 0.05, seed=4)
     ref, ref_ok, ref_code = _reference(one, xi, v)
     out, ok, code = one.step_masked(xi, v)
     assert np.array_equal(code, ref_code) and (code == ChartExit.NEWTON).any()
